@@ -1,0 +1,387 @@
+"""Identification of PWARX models: clustering, regions, shared parameters, mode count.
+
+:func:`identify_pwa` runs, on regressors ``X`` (N, n) and next-step outputs ``Y``
+(N, m):
+
+1. scaling of the regressors to zero mean and unit deviation;
+2. the clustering procedure of Ferrari-Trecate et al. (:mod:`ident.pwa_cluster`)
+   on at most ``max_cluster_samples`` samples (drawn at random; local sets are
+   built among them, which keeps the local sets' spread, and so the balance of
+   the features, independent of N);
+3. region estimation by a multicategory linear SVM (:mod:`ident.pwa_regions`)
+   and ``refine`` passes over all samples: least squares per region,
+   reattribution of the samples whose ``c``-neighbourhood holds several modes to
+   the best-predicting of them, new classifier;
+4. the polyhedral partition of the domain box from the classifier's argmax,
+   regions without interior dropped, and final least squares per region;
+5. parameter sharing: pairs of regions whose joint least-squares fit is not
+   worse than their separate fits (an F-test at level ``merge_alpha``) get one
+   shared ``theta``. This is how a mode valid on two separate regions (not
+   convex, so not one cluster) is represented: two regions, one ``theta``;
+6. per-mode residual bounds (max and RMS) on the training and validation data.
+
+Number of modes (``n_modes="auto"``): for ``K = 1 .. max_modes`` the procedure
+is cross-validated (3 folds; one 30 % hold-out above 5,000 samples) and
+``K`` is the smallest number of regions whose validation error is within
+``auto_tolerance`` (default 5 %) of the best. The tolerance is the complexity
+penalty: one more region must buy a clear reduction of the out-of-sample
+error, not noise-level changes, which a plain minimum would follow.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.spatial import cKDTree
+from scipy.stats import f as f_dist
+
+from . import pwa_cluster as cl
+from .errors import FitError
+from .metrics import fit_percent, residual_bounds
+from .pwa import PWAMode, PWAModel
+from .pwa_regions import fit_scores, polyhedral_partition, unscale_scores
+
+
+@dataclass(frozen=True)
+class PWAFit:
+    """A fitted PWA model and what the fit found out on the way.
+
+    Attributes
+    ----------
+    model
+        The identified model.
+    labels
+        ``(N,)`` mode (region) of each training sample.
+    n_modes
+        Number of regions chosen (``model.n_modes``).
+    n_parameter_sets
+        Number of distinct affine maps after parameter sharing.
+    cv_error
+        For ``n_modes="auto"``: ``{K: normalised validation MSE}``; else empty.
+    train_fit_pct, validation_fit_pct
+        One-step FIT % per output (validation: ``None`` without validation data).
+    fit_time_s
+        Wall-clock time of the whole identification.
+    """
+
+    model: PWAModel
+    labels: np.ndarray
+    n_modes: int
+    n_parameter_sets: int
+    cv_error: dict[int, float] = field(default_factory=dict)
+    train_fit_pct: np.ndarray | None = None
+    validation_fit_pct: np.ndarray | None = None
+    fit_time_s: float = 0.0
+
+
+def default_local_size(n_reg: int) -> int:
+    """Default local set size ``c = 2 (n + 1) + 2`` for ``n`` regressors."""
+    return 2 * (n_reg + 1) + 2
+
+
+def _check(X: ArrayLike, Y: ArrayLike, what: str) -> tuple[np.ndarray, np.ndarray]:
+    Xa = np.asarray(X, dtype=float)
+    Ya = np.asarray(Y, dtype=float)
+    if Xa.ndim == 1:
+        Xa = Xa[:, None]
+    if Ya.ndim == 1:
+        Ya = Ya[:, None]
+    if Xa.ndim != 2 or Ya.ndim != 2 or Xa.shape[0] != Ya.shape[0]:
+        raise FitError(f"{what}: regressors {Xa.shape} and outputs {Ya.shape} do not match")
+    bad = ~(np.all(np.isfinite(Xa), axis=1) & np.all(np.isfinite(Ya), axis=1))
+    if bad.any():
+        raise FitError(f"{what}: row {int(np.flatnonzero(bad)[0])} has a non-finite value")
+    return Xa, Ya
+
+
+@dataclass(frozen=True)
+class _Partition:
+    """Scores and scaling of a partition, before building the model."""
+
+    W: np.ndarray
+    b: np.ndarray
+
+
+def _cluster_labels(Xs, Y, K, c, n_init, max_cluster_samples, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1-6 of the clustering procedure on a subset; returns (subset, labels)."""
+    N = Xs.shape[0]
+    sub = np.sort(rng.choice(N, size=max_cluster_samples, replace=False)) if N > max_cluster_samples else np.arange(N)
+    Xsub, Ysub = Xs[sub], Y[sub]
+    loc = cl.local_models(Xsub, Ysub, c)
+    labels, _, _ = cl.weighted_kmeans(loc, K, n_init=n_init, rng=rng)
+    var_y = np.var(Ysub, axis=0) + np.finfo(float).tiny
+    s2n = np.mean(loc.s2 / var_y, axis=1)
+    weights = np.minimum(1.0, np.median(s2n) / s2n)
+    Xa = cl.augment(Xsub)
+    thetas = cl.mode_parameters(Xa, Ysub, labels, K, weights)
+    s2 = cl.residual_scale(Xa, Ysub, labels, thetas)
+    labels = cl.reattribute(Xa, Ysub, labels, loc.neighbours, thetas, s2)
+    return sub, labels
+
+
+def _relabel(labels: np.ndarray) -> tuple[np.ndarray, int]:
+    """Renumber the used labels to ``0..K'-1``."""
+    used, new = np.unique(labels, return_inverse=True)
+    return new.astype(np.int64), used.size
+
+
+def _fit_fixed(Xs, Y, K, *, c, n_init, refine, max_cluster_samples, rng) -> tuple[_Partition, np.ndarray]:
+    """Clustering + classifier + refinement for a fixed K; returns scaled-space scores and labels."""
+    sub, sub_labels = _cluster_labels(Xs, Y, K, c, n_init, max_cluster_samples, rng)
+    sub_labels, K = _relabel(sub_labels)
+    W, b = fit_scores(Xs[sub], sub_labels, K, rng=rng)
+    labels = np.argmax(Xs @ W.T + b, axis=1)
+    Xa = cl.augment(Xs)
+    nb = None
+    for _ in range(refine):
+        labels, K = _relabel(labels)
+        if K == 1:
+            break
+        thetas = cl.mode_parameters(Xa, Y, labels, K)
+        s2 = cl.residual_scale(Xa, Y, labels, thetas)
+        if nb is None:
+            _, nb = cKDTree(Xs).query(Xs, k=min(c, Xs.shape[0]))
+            nb = np.asarray(nb).reshape(Xs.shape[0], -1)
+        new = cl.reattribute(Xa, Y, labels, nb, thetas, s2)
+        new, Kn = _relabel(new)
+        W, b = fit_scores(Xs, new, Kn, rng=rng)
+        region = np.argmax(Xs @ W.T + b, axis=1)
+        if np.array_equal(region, labels):
+            break
+        labels = region
+    labels, K = _relabel(labels)
+    if K != W.shape[0]:
+        W, b = fit_scores(Xs, labels, K, rng=rng)
+    return _Partition(W=W, b=b), labels
+
+
+def _share_parameters(Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, K: int, alpha: float) -> list[list[int]]:
+    """Greedy merging of modes whose joint fit passes an F-test (level ``alpha``)."""
+    groups = [[i] for i in range(K)]
+    p, m = Xa.shape[1], Y.shape[1]
+
+    def sse(members: list[int]) -> tuple[float, int]:
+        sel = np.isin(labels, members)
+        th = np.linalg.lstsq(Xa[sel], Y[sel], rcond=None)[0]
+        return float(np.sum((Y[sel] - Xa[sel] @ th) ** 2)), int(sel.sum())
+
+    while len(groups) > 1:
+        best, best_pair = -1.0, None
+        for a in range(len(groups)):
+            for b_ in range(a + 1, len(groups)):
+                sa, na = sse(groups[a])
+                sb, nb = sse(groups[b_])
+                sj, nj = sse(groups[a] + groups[b_])
+                dof = (nj - 2 * p) * m
+                if na < p or nb < p or dof <= 0:
+                    continue
+                sep = sa + sb
+                q = p * m
+                if sep <= 1e-300:
+                    pval = 1.0 if sj <= 1e-300 else 0.0
+                else:
+                    F = max(sj - sep, 0.0) / q / (sep / dof)
+                    pval = float(f_dist.sf(F, q, dof))
+                if pval > best:
+                    best, best_pair = pval, (a, b_)
+        if best_pair is None or best <= alpha:
+            break
+        a, b_ = best_pair
+        groups[a] = groups[a] + groups[b_]
+        del groups[b_]
+    return groups
+
+
+def _build_model(
+    X, Y, part, mean, scale, *, regressors, outputs, dt, merge_alpha, X_val, Y_val
+) -> tuple[PWAModel, np.ndarray]:
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    Wo, bo = unscale_scores(part.W, part.b, mean, scale)
+    regions = polyhedral_partition(Wo, bo, lo, hi, min_radius=1e-9)
+    # Labels consistent with the stored polyhedra (least violation, as mode_of does).
+    viol = np.stack([np.max(X @ H.T - h, axis=1) for _, H, h in regions], axis=1)
+    labels = np.argmin(viol, axis=1)
+    K = len(regions)
+    Xa = cl.augment(X)
+    groups = _share_parameters(Xa, Y, labels, K, merge_alpha)
+    thetas = np.zeros((K, X.shape[1] + 1, Y.shape[1]))
+    for members in groups:
+        sel = np.isin(labels, members)
+        if sel.any():
+            th = np.linalg.lstsq(Xa[sel], Y[sel], rcond=None)[0]
+        else:
+            th = np.linalg.lstsq(Xa, Y, rcond=None)[0]
+        for i in members:
+            thetas[i] = th
+    if X_val is not None:
+        viol_v = np.stack([np.max(X_val @ H.T - h, axis=1) for _, H, h in regions], axis=1)
+        labels_v = np.argmin(viol_v, axis=1)
+    bounds = []
+    for i in range(K):
+        sel = labels == i
+        rmax, rrms = residual_bounds(Y[sel], Xa[sel] @ thetas[i])
+        vmax = vrms = None
+        if X_val is not None and np.any(labels_v == i):
+            selv = labels_v == i
+            vmax, vrms = residual_bounds(Y_val[selv], cl.augment(X_val[selv]) @ thetas[i])
+        bounds.append((rmax, rrms, int(sel.sum()), vmax, vrms))
+    worst_max = np.max([bd[0] for bd in bounds], axis=0)
+    worst_rms = np.max([bd[1] for bd in bounds], axis=0)
+    modes = []
+    for i, (_, H, h) in enumerate(regions):
+        rmax, rrms, n_i, vmax, vrms = bounds[i]
+        if n_i == 0:  # a region with no data inherits the largest bounds
+            rmax, rrms = worst_max, worst_rms
+        modes.append(PWAMode(theta=thetas[i], H=H, h=h, residual_max=rmax, residual_rms=rrms, n_train=n_i,
+                             validation_residual_max=vmax, validation_residual_rms=vrms))
+    model = PWAModel(regressors=tuple(regressors), outputs=tuple(outputs), dt=dt, modes=tuple(modes),
+                     domain_lo=lo, domain_hi=hi)
+    return model, labels
+
+
+def _normalised_mse(model: PWAModel, X: np.ndarray, Y: np.ndarray) -> float:
+    var_y = np.var(Y, axis=0) + np.finfo(float).tiny
+    return float(np.mean(np.mean((Y - model.predict(X)) ** 2, axis=0) / var_y))
+
+
+def identify_pwa(
+    X: ArrayLike,
+    Y: ArrayLike,
+    *,
+    n_modes: int | str = "auto",
+    regressors: Sequence[str] | None = None,
+    outputs: Sequence[str] | None = None,
+    dt: float = 1.0,
+    local_size: int | None = None,
+    max_modes: int = 5,
+    auto_tolerance: float = 0.05,
+    n_init: int = 10,
+    refine: int = 3,
+    max_cluster_samples: int = 3000,
+    merge_alpha: float = 0.01,
+    X_val: ArrayLike | None = None,
+    Y_val: ArrayLike | None = None,
+    random_state: int = 0,
+) -> PWAFit:
+    """Identify a PWARX model ``y = theta_i^T [phi; 1]`` on polyhedral regions.
+
+    Parameters
+    ----------
+    X
+        ``(N, n)`` regressors ``phi_k``.
+    Y
+        ``(N, m)`` outputs (at step ``k + 1``).
+    n_modes
+        Number of regions, or ``"auto"`` to choose it by cross-validation.
+    regressors, outputs
+        Names (default ``x0..``, ``y0..``).
+    dt
+        Sample time [s] stored in the model.
+    local_size
+        Size ``c`` of the local data sets (default :func:`default_local_size`).
+    max_modes
+        Largest number of regions tried with ``"auto"``.
+    auto_tolerance
+        Relative excess of validation error tolerated for a smaller model.
+    n_init
+        Restarts of the weighted k-means.
+    refine
+        Passes of reattribution and re-classification over all samples.
+    max_cluster_samples
+        Samples used by the clustering step (random subset above this).
+    merge_alpha
+        Level of the F-test that merges the parameters of two regions.
+    X_val, Y_val
+        Validation data for the validation FIT and residual bounds.
+    random_state
+        Seed of every random choice (subsets, k-means starts).
+
+    Returns
+    -------
+    PWAFit
+
+    Raises
+    ------
+    FitError
+        On mismatched or non-finite data, too few samples, or bad options.
+    """
+    t0 = time.perf_counter()
+    X, Y = _check(X, Y, "training data")
+    N, n = X.shape
+    regressors = tuple(regressors) if regressors is not None else tuple(f"x{i}" for i in range(n))
+    outputs = tuple(outputs) if outputs is not None else tuple(f"y{i}" for i in range(Y.shape[1]))
+    if len(regressors) != n or len(outputs) != Y.shape[1]:
+        raise FitError(f"{len(regressors)} regressor names for {n} columns, {len(outputs)} output names for {Y.shape[1]}")
+    c = default_local_size(n) if local_size is None else int(local_size)
+    if X_val is not None or Y_val is not None:
+        if X_val is None or Y_val is None:
+            raise FitError("validation needs both regressors and outputs")
+        X_val, Y_val = _check(X_val, Y_val, "validation data")
+        if X_val.shape[1] != n or Y_val.shape[1] != Y.shape[1]:
+            raise FitError("validation data have other columns than the training data")
+    opts = dict(c=c, n_init=n_init, refine=refine, max_cluster_samples=max_cluster_samples)
+
+    def fit_k(Xt: np.ndarray, Yt: np.ndarray, K: int, seed: int, Xv=None, Yv=None) -> tuple[PWAModel, np.ndarray]:
+        rng = np.random.default_rng(seed)
+        mean = Xt.mean(axis=0)
+        scale = Xt.std(axis=0)
+        scale[scale == 0] = 1.0
+        Xs = (Xt - mean) / scale
+        if K == 1:
+            part, _ = _Partition(W=np.zeros((1, n)), b=np.zeros(1)), None
+        else:
+            part, _ = _fit_fixed(Xs, Yt, K, rng=rng, **opts)
+        return _build_model(Xt, Yt, part, mean, scale, regressors=regressors, outputs=outputs, dt=dt,
+                            merge_alpha=merge_alpha, X_val=Xv, Y_val=Yv)
+
+    cv_error: dict[int, float] = {}
+    if n_modes == "auto":
+        if max_modes < 1:
+            raise FitError("max_modes must be at least 1")
+        rng = np.random.default_rng(random_state)
+        perm = rng.permutation(N)
+        folds = np.array_split(perm, 3) if N <= 5000 else [perm[: int(0.3 * N)]]
+        for K in range(1, max_modes + 1):
+            errs = []
+            for f, test in enumerate(folds):
+                train = np.setdiff1d(perm, test)
+                try:
+                    model, _ = fit_k(X[train], Y[train], K, random_state + 1000 * K + f)
+                except FitError:
+                    errs.append(np.inf)
+                    continue
+                errs.append(_normalised_mse(model, X[test], Y[test]))
+            cv_error[K] = float(np.mean(errs))
+        best = min(cv_error.values())
+        if not np.isfinite(best):
+            raise FitError("no number of modes could be fitted in cross-validation")
+        K_final = min(K for K, e in cv_error.items() if e <= best * (1.0 + auto_tolerance))
+    else:
+        try:
+            K_final = int(n_modes)
+        except (TypeError, ValueError):
+            raise FitError(f"n_modes must be a positive integer or 'auto', not {n_modes!r}") from None
+        if K_final < 1:
+            raise FitError(f"n_modes must be a positive integer or 'auto', not {n_modes!r}")
+    model, labels = fit_k(X, Y, K_final, random_state, X_val, Y_val)
+    train_fit = fit_percent(Y, model.predict(X))
+    val_fit = fit_percent(Y_val, model.predict(X_val)) if X_val is not None else None
+    return PWAFit(
+        model=model,
+        labels=labels,
+        n_modes=model.n_modes,
+        n_parameter_sets=len(set(model.parameter_groups)),
+        cv_error=cv_error,
+        train_fit_pct=train_fit,
+        validation_fit_pct=val_fit,
+        fit_time_s=time.perf_counter() - t0,
+    )
+
+
+def fit_pwa(X: ArrayLike, Y: ArrayLike, **options) -> PWAModel:
+    """:func:`identify_pwa` returning the model only (same options)."""
+    return identify_pwa(X, Y, **options).model

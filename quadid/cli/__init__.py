@@ -1,0 +1,64 @@
+"""The ``quadid`` command.
+
+Each subcommand lives in its own module of this package and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` (a callable
+``args -> int`` returning the exit code) with ``set_defaults``.
+
+Errors the package raises on purpose (bad input files, unfittable data, unsound
+analyses) end in a one-line message on stderr and exit code 1, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from ident.errors import IdentError
+from reach.errors import ReachError
+
+#: Subcommand modules, in the order ``quadid --help`` lists them.
+SUBCOMMANDS: tuple[str, ...] = (
+    "ingest",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="quadid",
+        description=(
+            "System identification and reachability verification for small quadrotors: "
+            "ingest flight logs, fit rotor and piecewise-affine models, design the rate "
+            "controller, and verify it on the nominal and on the identified model."
+        ),
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in SUBCOMMANDS:
+        importlib.import_module(f"{__name__}.{name}").register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``quadid`` console script; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (IdentError, ReachError) as exc:
+        print(f"quadid {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        return 1
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"quadid {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"quadid {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

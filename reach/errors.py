@@ -1,0 +1,23 @@
+"""Error types of the reachability side of quadid."""
+
+from __future__ import annotations
+
+
+class ReachError(Exception):
+    """Root of all errors raised by :mod:`reach`."""
+
+
+class RelaxationBoxError(ReachError):
+    """A reach set left the box in which a relaxation (McCormick) is valid.
+
+    This is a soundness error, never a verdict: the analysis result would rely
+    on a bound that no longer holds.
+    """
+
+
+class EmptyInitialSetError(ReachError):
+    """The initial set intersected with the invariants of its mode is empty."""
+
+
+class SpecificationError(ReachError, ValueError):
+    """A monitor or verification option is malformed."""
