@@ -191,6 +191,7 @@ class NestedController:
     Euler at the controller's rate: ``x_I += dt (omega - omega_ref)``,
     ``tau = -K_I x_I - K_f omega``; around it the loops of
     :class:`OuterGains`; total thrust ``F = m (g + a_h) / (cos(phi) cos(theta))``.
+    The last rate reference is kept in ``last_omega_ref``.
     The integrators are clamped (anti-windup) so that ``|K_I x_I|`` stays
     below ``tau_max`` and the vertical integral term below ``g/2``.
 
@@ -229,6 +230,7 @@ class NestedController:
         """Zero the integrators."""
         self.x_I = np.zeros(3)
         self.vz_int = 0.0
+        self.last_omega_ref = np.zeros(3)
 
     def rate_law(self, omega: np.ndarray, omega_ref: np.ndarray, dt: float) -> np.ndarray:
         """One step of the paper's rate loop; returns the torques [N m]."""
@@ -307,4 +309,5 @@ class NestedController:
                 ]
             )
             omega_ref = W_inv @ (o.k_att * err) + np.asarray(sp.rates, dtype=float)
+        self.last_omega_ref = omega_ref
         return F, self.rate_law(omega, omega_ref, dt)

@@ -200,17 +200,20 @@ def make_stream(
     values: dict[str, np.ndarray] = {}
     for raw, array in raw_columns.items():
         spec = signals.get(raw)
+        arr = np.asarray(array)
         if spec is not None and spec.name not in values:
-            arr = np.asarray(array)
             if spec.scale != 1.0 or not np.issubdtype(arr.dtype, np.number):
-                arr = arr.astype(np.float64) * spec.scale
-            columns.append(Column(spec.name, spec.unit, raw))
-            values[spec.name] = arr
+                arr = np.multiply(arr, spec.scale, dtype=np.float64)
+            key = spec.name
+            columns.append(Column(key, spec.unit, raw))
         else:
             key = f"raw.{raw}" if raw in CANONICAL_UNITS else raw
             key = key if key not in values else f"{key}#{len(columns)}"
             columns.append(Column(key, "", raw))
-            values[key] = np.asarray(array)
+        if arr is array or arr.base is not None:
+            arr = np.array(arr)          # a private, contiguous copy
+        arr.flags.writeable = False      # so Stream keeps it without copying again
+        values[key] = arr
     return Stream(name, t_ns, tuple(columns), values)
 
 

@@ -217,21 +217,55 @@ def weighted_kmeans(
 
 
 def mode_parameters(
-    Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, K: int, weights: np.ndarray | None = None
+    Xa: np.ndarray,
+    Y: np.ndarray,
+    labels: np.ndarray,
+    K: int,
+    weights: np.ndarray | None = None,
+    *,
+    trim: float | None = None,
+    passes: int = 3,
 ) -> np.ndarray:
     """Weighted least squares per mode (step 5): ``(K, p, m)`` parameters.
+
+    Parameters
+    ----------
+    Xa, Y
+        Augmented regressors and outputs.
+    labels
+        Mode of each sample.
+    K
+        Number of modes.
+    weights
+        Sample weights (default 1).
+    trim
+        If given, ``passes`` refits drop the samples whose residual exceeds
+        ``trim`` robust standard deviations (1.4826 MAD per output): samples
+        given to a wrong mode near a boundary, whose residual is the jump
+        between two modes, would otherwise pull the fit.
 
     A mode with fewer samples than parameters gets the minimum-norm solution
     of its (possibly rank-deficient) problem.
     """
     w = np.ones(Xa.shape[0]) if weights is None else weights
+    floor = 1e-9 * (np.std(Y, axis=0) + np.finfo(float).tiny)
     out = np.zeros((K, Xa.shape[1], Y.shape[1]))
     for i in range(K):
-        sel = labels == i
-        if not sel.any():
+        sel = np.flatnonzero(labels == i)
+        if sel.size == 0:
             continue
-        sw = np.sqrt(w[sel])[:, None]
-        out[i] = np.linalg.lstsq(Xa[sel] * sw, Y[sel] * sw, rcond=None)[0]
+        use = sel
+        for _ in range(1 + (passes if trim is not None else 0)):
+            sw = np.sqrt(w[use])[:, None]
+            out[i] = np.linalg.lstsq(Xa[use] * sw, Y[use] * sw, rcond=None)[0]
+            if trim is None:
+                break
+            r = np.abs(Y[sel] - Xa[sel] @ out[i])
+            sigma = np.maximum(1.4826 * np.median(r, axis=0), floor)
+            keep = sel[np.all(r <= trim * sigma, axis=1)]
+            if keep.size < Xa.shape[1] or np.array_equal(keep, use):
+                break
+            use = keep
     return out
 
 

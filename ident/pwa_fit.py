@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial import cKDTree
 from scipy.stats import f as f_dist
 
 from . import pwa_cluster as cl
@@ -129,26 +128,53 @@ def _relabel(labels: np.ndarray) -> tuple[np.ndarray, int]:
     return new.astype(np.int64), used.size
 
 
-def _fit_fixed(Xs, Y, K, *, c, n_init, refine, max_cluster_samples, rng) -> tuple[_Partition, np.ndarray]:
+def decisive_relabel(
+    Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, thetas: np.ndarray, gap: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Move samples to the mode that predicts them decisively better; cost the rest.
+
+    The error of mode ``j`` on sample ``k`` is ``e_kj = sum_o r_kjo^2 / sigma_o^2``,
+    ``sigma_o`` a robust noise scale (median of the best-mode squared residuals
+    over the median of chi-square(1)). A sample leaves its current mode for
+    the best one when ``e_k,current - e_k,best >= gap``; samples that two modes
+    predict about equally well (where the modes' maps cross) keep the label of
+    their region, so coincidentally good predictions of a far-away mode do
+    not scatter labels.
+
+    Returns
+    -------
+    labels, costs
+        New labels and ``(N, K)`` costs ``clip(e_kj - e_k,label, 0, gap) / gap``
+        of putting each sample in each other mode, for :func:`fit_scores`.
+    """
+    pred = np.einsum("np,kpo->nko", Xa, thetas)
+    r2 = (Y[:, None, :] - pred) ** 2
+    floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny)
+    sigma2 = np.maximum(np.median(np.min(r2, axis=1), axis=0) / 0.4549, floor)
+    e = np.sum(r2 / sigma2, axis=2)
+    best = np.argmin(e, axis=1)
+    rows = np.arange(e.shape[0])
+    new = np.where(e[rows, labels] - e[rows, best] >= gap, best, labels)
+    costs = np.clip(e - e[rows, new][:, None], 0.0, gap) / gap
+    return new, costs
+
+
+def _fit_fixed(Xs, Y, K, *, c, n_init, refine, max_cluster_samples, rng, gap=9.0) -> tuple[_Partition, np.ndarray]:
     """Clustering + classifier + refinement for a fixed K; returns scaled-space scores and labels."""
     sub, sub_labels = _cluster_labels(Xs, Y, K, c, n_init, max_cluster_samples, rng)
     sub_labels, K = _relabel(sub_labels)
     W, b = fit_scores(Xs[sub], sub_labels, K, rng=rng)
     labels = np.argmax(Xs @ W.T + b, axis=1)
     Xa = cl.augment(Xs)
-    nb = None
     for _ in range(refine):
         labels, K = _relabel(labels)
         if K == 1:
             break
-        thetas = cl.mode_parameters(Xa, Y, labels, K)
-        s2 = cl.residual_scale(Xa, Y, labels, thetas)
-        if nb is None:
-            _, nb = cKDTree(Xs).query(Xs, k=min(c, Xs.shape[0]))
-            nb = np.asarray(nb).reshape(Xs.shape[0], -1)
-        new = cl.reattribute(Xa, Y, labels, nb, thetas, s2)
-        new, Kn = _relabel(new)
-        W, b = fit_scores(Xs, new, Kn, rng=rng)
+        thetas = cl.mode_parameters(Xa, Y, labels, K, trim=4.0)
+        new, costs = decisive_relabel(Xa, Y, labels, thetas, gap)
+        if np.unique(new).size < K:
+            break
+        W, b = fit_scores(Xs, new, K, costs=costs, rng=rng)
         region = np.argmax(Xs @ W.T + b, axis=1)
         if np.array_equal(region, labels):
             break

@@ -17,19 +17,37 @@ and regions empty inside the box dropped, both by linear programs (HiGHS).
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
+from scipy import sparse
 from scipy.optimize import linprog
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.svm import LinearSVC
 
 from .errors import FitError
 
 
-def fit_scores(Xs: np.ndarray, labels: np.ndarray, K: int, *, C: float = 10.0, max_samples: int = 30_000,
-               rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Affine scores of a multicategory linear SVM on scaled regressors.
+def fit_scores(
+    Xs: np.ndarray,
+    labels: np.ndarray,
+    K: int,
+    *,
+    costs: np.ndarray | None = None,
+    l1: float = 1e-6,
+    max_samples: int = 30_000,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Affine scores of a multicategory linear classifier (1-norm MSVM, one LP).
+
+    Solves, with HiGHS, the robust linear program of Bennett and Mangasarian's
+    multicategory discrimination with a 1-norm margin term::
+
+        min  sum_i 1/|C_i| sum_{k in C_i} sum_{j != i} c_kj s_kj  +  l1 * sum |W|
+        s.t. (w_i - w_j)^T x_k + b_i - b_j >= 1 - s_kj,   s_kj >= 0,
+
+    for every sample ``k`` of class ``i``. Misclassified samples cost their
+    distance to the right side (hinge) times the cost ``c_kj``, classes count
+    equally whatever their size, and the small ``l1`` term picks a wide-margin
+    solution among the separating ones. Costs make the classification
+    cost-sensitive: a sample that mode ``j`` predicts about as well as its own
+    mode barely constrains the boundary between the two.
 
     Parameters
     ----------
@@ -39,37 +57,73 @@ def fit_scores(Xs: np.ndarray, labels: np.ndarray, K: int, *, C: float = 10.0, m
         ``(N,)`` mode of each sample in ``0..K-1``.
     K
         Number of modes (each must have samples).
-    C
-        Inverse regularisation of the SVM (large: few training errors).
+    costs
+        ``(N, K)`` cost ``c_kj >= 0`` of putting sample ``k`` in class ``j``
+        (the entry of its own class is ignored); default 1.
+    l1
+        Weight of the 1-norm of the score slopes.
     max_samples
-        At most this many samples (drawn at random, stratified by label
-        frequency) train the SVM, which bounds its cost on large data.
+        At most this many samples (drawn at random) enter the LP, which bounds
+        its cost on large data.
 
     Returns
     -------
     W, b
-        ``(K, n)`` and ``(K,)``: ``s = Xs @ W.T + b``.
+        ``(K, n)`` and ``(K,)``: the class of ``x`` is ``argmax(W x + b)``.
     """
     counts = np.bincount(labels, minlength=K)
     if np.any(counts == 0):
         raise FitError(f"mode(s) {np.flatnonzero(counts == 0).tolist()} have no samples to learn a region from")
+    n = Xs.shape[1]
     if K == 1:
-        return np.zeros((1, Xs.shape[1])), np.zeros(1)
+        return np.zeros((1, n)), np.zeros(1)
     if Xs.shape[0] > max_samples:
         rng = rng or np.random.default_rng(0)
         keep = rng.choice(Xs.shape[0], size=max_samples, replace=False)
         Xs, labels = Xs[keep], labels[keep]
-        present = np.bincount(labels, minlength=K) > 0
-        if not present.all():
+        costs = None if costs is None else costs[keep]
+        counts = np.bincount(labels, minlength=K)
+        if np.any(counts == 0):
             raise FitError("a mode has too few samples to be kept when subsampling for the region classifier")
-    svm = LinearSVC(multi_class="crammer_singer", C=C, max_iter=20_000, tol=1e-5)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        svm.fit(Xs, labels)
-    W, b = np.asarray(svm.coef_, dtype=float), np.asarray(svm.intercept_, dtype=float)
-    if W.shape[0] == 1:  # binary problem reported as a single score for class 1
-        W = np.vstack([np.zeros_like(W), W])
-        b = np.array([0.0, b[0]])
+    N = Xs.shape[0]
+    # Rows: every (sample k, other class j). Variables: W+ (K n), W- (K n), b (K), s (rows).
+    ks = np.repeat(np.arange(N), K - 1)
+    js = (labels[:, None] + np.arange(1, K)[None, :]) % K
+    js = js.reshape(-1)
+    iis = labels[ks]
+    ckj = np.ones(ks.size) if costs is None else costs[ks, js]
+    use = ckj > 1e-6  # rows without cost constrain nothing
+    ks, js, iis, ckj = ks[use], js[use], iis[use], ckj[use]
+    R = ks.size
+    nW = K * n
+    rows = np.arange(R)
+    cols, vals, rr = [], [], []
+
+    def put(col_block: np.ndarray, value: np.ndarray) -> None:
+        cols.append(col_block.reshape(-1))
+        vals.append(value.reshape(-1))
+        rr.append(np.repeat(rows, col_block.shape[1]) if col_block.ndim == 2 else rows)
+
+    feat = np.arange(n)[None, :]
+    xk = Xs[ks]
+    # -(w_i - w_j)^T x_k - (b_i - b_j) - s_kj <= -1, with w = W+ - W-.
+    put(iis[:, None] * n + feat, -xk)
+    put(nW + iis[:, None] * n + feat, xk)
+    put(js[:, None] * n + feat, xk)
+    put(nW + js[:, None] * n + feat, -xk)
+    put(2 * nW + iis, -np.ones(R))
+    put(2 * nW + js, np.ones(R))
+    put(2 * nW + K + rows, -np.ones(R))
+    A = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rr), np.concatenate(cols))),
+                          shape=(R, 2 * nW + K + R))
+    cost = np.concatenate([np.full(2 * nW, l1), np.zeros(K), ckj / counts[iis]])
+    bounds = [(0, None)] * (2 * nW) + [(None, None)] * K + [(0, None)] * R
+    res = linprog(cost, A_ub=A, b_ub=-np.ones(R), bounds=bounds, method="highs")
+    if res.status != 0:
+        raise FitError(f"region classifier LP failed: {res.message}")
+    x = res.x
+    W = (x[:nW] - x[nW : 2 * nW]).reshape(K, n)
+    b = x[2 * nW : 2 * nW + K]
     return W, b
 
 

@@ -232,6 +232,19 @@ def quaternion_to_rotation(quat: ArrayLike) -> np.ndarray:
         Shape (..., 3, 3).
     """
     q = np.asarray(quat, dtype=float)
+    if q.ndim == 1:  # fast path for the simulator's inner loop
+        e0, e1, e2, e3 = (float(c) for c in q)
+        n2 = e0 * e0 + e1 * e1 + e2 * e2 + e3 * e3
+        a, b, c, d = e0 * e0 / n2, e1 * e1 / n2, e2 * e2 / n2, e3 * e3 / n2
+        e0e1, e0e2, e0e3 = e0 * e1 / n2, e0 * e2 / n2, e0 * e3 / n2
+        e1e2, e1e3, e2e3 = e1 * e2 / n2, e1 * e3 / n2, e2 * e3 / n2
+        return np.array(
+            [
+                [a + b - c - d, 2 * (e1e2 - e0e3), 2 * (e1e3 + e0e2)],
+                [2 * (e1e2 + e0e3), a - b + c - d, 2 * (e2e3 - e0e1)],
+                [2 * (e1e3 - e0e2), 2 * (e2e3 + e0e1), a - b - c + d],
+            ]
+        )
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     e0, e1, e2, e3 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rows = [
@@ -326,6 +339,15 @@ def rate_dynamics(omega: ArrayLike, tau: ArrayLike, J: ArrayLike) -> np.ndarray:
     w = np.asarray(omega, dtype=float)
     t = np.asarray(tau, dtype=float)
     Jx, Jy, Jz = np.asarray(J, dtype=float).reshape(3)
+    if w.ndim == 1 and t.ndim == 1:  # fast path for the simulator's inner loop
+        p, q, r = (float(c) for c in w)
+        return np.array(
+            [
+                (Jy - Jz) / Jx * q * r + t[0] / Jx,
+                (Jz - Jx) / Jy * p * r + t[1] / Jy,
+                (Jx - Jy) / Jz * p * q + t[2] / Jz,
+            ]
+        )
     p, q, r = w[..., 0], w[..., 1], w[..., 2]
     return np.stack(
         [

@@ -20,6 +20,10 @@ READERS: dict[str, str] = {
     "usd": "usd",
     "cfclient-csv": "cfclient_csv",
     "table": "table",
+    "mcap": "mcap",
+    "dataflash": "dataflash",
+    "tlog": "tlog",
+    "ulog": "ulog",
 }
 #: (magic prefix, format), checked in order.
 MAGIC: tuple[tuple[bytes, str], ...] = (
@@ -27,9 +31,13 @@ MAGIC: tuple[tuple[bytes, str], ...] = (
     (b"\xbc\x02\x00", "usd"),
     (b"Timestamp,", "cfclient-csv"),
     (b"PAR1", "table"),
+    (b"\x89MCAP0\r\n", "mcap"),
+    (b"ULog\x01\x12\x35", "ulog"),
+    (b"\xa3\x95\x80", "dataflash"),
 )
 #: File extension -> format, when no magic matched.
-EXTENSIONS: dict[str, str] = {".usd": "usd", ".csv": "table", ".parquet": "table"}
+EXTENSIONS: dict[str, str] = {".usd": "usd", ".csv": "table", ".parquet": "table",
+                              ".mcap": "mcap", ".bin": "dataflash", ".tlog": "tlog", ".ulg": "ulog"}
 
 
 def detect_format(path: str | Path) -> str:

@@ -121,23 +121,23 @@ def _guess_layout(columns: Sequence[str], path: str) -> TableLayout:
                                "give a column map", None)
 
 
-def _exact_ns(cells: pd.Series, unit: str) -> np.ndarray:
-    """Decimal strings -> ns as float64 holding exact integers (no rounding at 1e9 s).
+def _exact_ns(cells: pd.Series, unit: str) -> tuple[np.ndarray, np.ndarray]:
+    """Decimal strings -> (int64 ns, valid mask), without going through float.
 
-    Unparseable cells become NaN.
+    A float64 cannot hold a Unix time in ns exactly (1.7e18 > 2**53), so the
+    whole and fractional parts are parsed as integers.
     """
     per_unit = TIME_UNITS[unit]
     digits = len(str(per_unit)) - 1          # fractional digits that are still >= 1 ns
     text = cells.str.strip()
-    negative = text.str.startswith("-")
+    valid = text.str.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)").fillna(False).to_numpy(dtype=bool)
+    text = text.where(valid, "0")
+    sign = np.where(text.str.startswith("-"), -1, 1)
     parts = text.str.lstrip("+-").str.partition(".")
-    whole, frac = parts[0], parts[2]
-    frac = frac.str.slice(0, digits).str.ljust(digits, "0") if digits else frac.str.slice(0, 0)
-    whole_i = pd.to_numeric(whole.where(whole != "", "0"), errors="coerce")
-    frac_i = pd.to_numeric(frac.where(frac != "", "0"), errors="coerce")
-    valid = text.str.fullmatch(r"[+-]?(\d+\.?\d*|\.\d+)")
-    ns = (whole_i * per_unit + frac_i).where(valid.fillna(False).astype(bool))
-    return np.where(negative, -ns, ns).astype(np.float64)
+    whole = parts[0].where(parts[0] != "", "0").astype(np.int64).to_numpy()
+    frac = parts[2].str.slice(0, digits).str.ljust(digits, "0") if digits else parts[2].str.slice(0, 0)
+    frac_i = frac.where(frac != "", "0").astype(np.int64).to_numpy()
+    return sign * (whole * per_unit + frac_i), valid
 
 
 def read(path: str | Path, *, layout: TableLayout | None = None, sha256: str | None = None) -> FlightLog:
@@ -168,6 +168,8 @@ def read(path: str | Path, *, layout: TableLayout | None = None, sha256: str | N
         if layout.time_column not in frame.columns:
             raise LogFormatError(path, f"no time column {layout.time_column!r}")
         t = frame[layout.time_column].to_numpy()
+        valid = np.isfinite(t.astype(np.float64))
+        t = np.where(valid, t, 0)
         t_ns = t.astype(np.int64) if layout.time_unit == "ns" else np.rint(t * TIME_UNITS[layout.time_unit])
         rows = np.arange(len(frame))
     else:
@@ -179,10 +181,9 @@ def read(path: str | Path, *, layout: TableLayout | None = None, sha256: str | N
         table = read_csv_table(path, text_columns=(layout.time_column,))
         issues.extend(table.issues)
         frame = table.frame
-        t_ns = _exact_ns(frame[layout.time_column], layout.time_unit)
+        t_ns, valid = _exact_ns(frame[layout.time_column], layout.time_unit)
         rows = table.line_numbers
-    t_ns = np.asarray(t_ns, dtype=np.float64)
-    bad_time = ~np.isfinite(t_ns)
+    bad_time = ~valid
     if bad_time.any():
         issues.append(LogIssue("bad_row", f"{int(bad_time.sum())} row(s) dropped: no valid time "
                                           f"(first at row {rows[bad_time][0]})", int(rows[bad_time][0])))

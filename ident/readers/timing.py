@@ -8,9 +8,10 @@ import numpy as np
 def monotonic_mask(ticks: np.ndarray) -> np.ndarray:
     """Mask of the records to keep so that the clock never goes back.
 
-    First, records whose time differs from the median of itself and its two
-    neighbours are dropped (a single corrupted timestamp, too early or too
-    late); then any record earlier than one already kept is dropped.
+    First, single records out of order with both neighbours while the
+    neighbours are in order among themselves are dropped (one corrupted
+    timestamp, too early or too late); then any record earlier than one
+    already kept is dropped.
 
     Parameters
     ----------
@@ -24,10 +25,10 @@ def monotonic_mask(ticks: np.ndarray) -> np.ndarray:
     """
     t = np.asarray(ticks, dtype=np.float64)
     keep = np.ones(t.shape, dtype=bool)
-    if t.shape[0] >= 3 and np.any(np.diff(t) < 0):
-        padded = np.concatenate([t[:1], t, t[-1:]])
-        med = np.median(np.stack([padded[:-2], padded[1:-1], padded[2:]]), axis=0)
-        keep = t == med
+    if t.shape[0] >= 3:
+        prev, mid, nxt = t[:-2], t[1:-1], t[2:]
+        spike = (prev <= nxt) & (((mid > nxt) & (mid > prev)) | ((mid < prev) & (mid < nxt)))
+        keep[1:-1] = ~spike
     kept = t[keep]
     keep[np.flatnonzero(keep)] = kept >= np.maximum.accumulate(kept)
     return keep

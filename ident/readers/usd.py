@@ -176,17 +176,24 @@ class _Candidates:
     next_index: np.ndarray  # index of the candidate at `ends`, or the sink
 
 
-def _candidates(buf: np.ndarray, header: UsdHeader) -> _Candidates:
+def _id_hits(data: bytes, event_id: int, start: int, stop: int) -> np.ndarray:
+    """Sorted byte offsets in ``[start, stop)`` where the u16 ``event_id`` is stored."""
+    found = []
+    for parity in (0, 1):
+        length = (len(data) - parity) // 2
+        words = np.frombuffer(data, dtype="<u2", count=length, offset=parity)
+        found.append(np.flatnonzero(words == event_id) * 2 + parity)
+    hits = np.sort(np.concatenate(found))
+    return hits[(hits >= start) & (hits < stop)]
+
+
+def _candidates(data: bytes, buf: np.ndarray, header: UsdHeader) -> _Candidates:
     n = buf.shape[0]
     ts_size = 8 if header.version >= 2 else 4
-    ids = np.zeros(n, dtype=np.int64) - 1
-    if n >= 2:
-        ids[:-1] = buf[:-1].astype(np.int64) | (buf[1:].astype(np.int64) << 8)
     offsets_all, kinds_all, lengths_all = [], [], []
     for k, ev in enumerate(header.events):
         length = ev.record_dtype(header.version).itemsize
-        hits = np.flatnonzero(ids == ev.event_id)
-        hits = hits[(hits >= header.data_start) & (hits + length <= n)]
+        hits = _id_hits(data, ev.event_id, header.data_start, n - length + 1)
         offsets_all.append(hits)
         kinds_all.append(np.full(hits.shape, k, dtype=np.int64))
         lengths_all.append(np.full(hits.shape, length, dtype=np.int64))
@@ -195,13 +202,14 @@ def _candidates(buf: np.ndarray, header: UsdHeader) -> _Candidates:
     offsets = offsets[order]
     kinds = np.concatenate(kinds_all)[order] if kinds_all else np.empty(0, np.int64)
     ends = offsets + (np.concatenate(lengths_all)[order] if lengths_all else 0)
-    ts_bytes = buf[(offsets + 2)[:, None] + np.arange(ts_size)]
-    timestamps = (ts_bytes.astype(np.uint64) << (np.arange(ts_size, dtype=np.uint64) * 8)).sum(axis=1)
+    ts_bytes = np.lib.stride_tricks.sliding_window_view(buf, ts_size)[offsets + 2] if offsets.size else \
+        np.empty((0, ts_size), np.uint8)
+    timestamps = ts_bytes.view("<u8" if ts_size == 8 else "<u4").reshape(-1).astype(np.uint64)
     pos = np.searchsorted(offsets, ends)
     hit = pos < offsets.shape[0]
     hit[hit] = offsets[pos[hit]] == ends[hit]
     next_index = np.where(hit, pos, offsets.shape[0])
-    return _Candidates(offsets, ends, kinds, timestamps.astype(np.uint64), np.append(next_index, offsets.shape[0]))
+    return _Candidates(offsets, ends, kinds, timestamps, np.append(next_index, offsets.shape[0]))
 
 
 def _resync(cands: _Candidates, after: int, last_ts: int, size: int, slack: int) -> int | None:
@@ -258,7 +266,7 @@ def read(path: str | Path, *, sha256: str | None = None) -> FlightLog:
     header = parse_header(data, path)
     buf = np.frombuffer(data, dtype=np.uint8)
     issues: list[LogIssue] = []
-    cands = _candidates(buf, header)
+    cands = _candidates(data, buf, header)
     sink = cands.offsets.shape[0]
 
     tick_ns = 1000 if header.version >= 2 else 1_000_000
@@ -309,7 +317,9 @@ def read(path: str | Path, *, sha256: str | None = None) -> FlightLog:
     for k, ev in enumerate(header.events):
         dtype = ev.record_dtype(header.version)
         offsets = cands.offsets[chain[cands.kinds[chain] == k]]
-        records = buf[offsets[:, None] + np.arange(dtype.itemsize)].reshape(-1).view(dtype)
+        windows = np.lib.stride_tricks.sliding_window_view(buf, dtype.itemsize) if offsets.size else \
+            np.empty((0, dtype.itemsize), np.uint8)
+        records = windows[offsets].reshape(-1).view(dtype)
         keep = monotonic_mask(records["__ts"])
         if not keep.all():
             issues.append(LogIssue(

@@ -1,0 +1,76 @@
+"""Reachability algorithms: options only, each naming the papers it follows.
+
+An algorithm is a small frozen dataclass; the work is done by
+:mod:`reach.continuous` and :mod:`reach.discrete`, driven by :mod:`reach.solve`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import SpecificationError
+
+
+@dataclass(frozen=True)
+class TaylorZonotope:
+    """Zonotope flowpipes of ``x' = A x + E w + c``, ``w(t)`` in a box, with sound time-interval sets.
+
+    * Discrete-time sets ``X_{k+1} = e^{Ah} X_k + V_k`` as zonotopes, the
+      homogeneous part mapped exactly (Girard, HSCC 2005); the input sets
+      ``V_k`` kept as generators and boxed only once per ``chunk`` steps, so the
+      contraction of the loop is never wrapped into a box that ``|e^{Ah}|``
+      would inflate (the wrapping-free idea of Girard, Le Guernic and Maler,
+      HSCC 2006).
+    * Input set per step: ``V_k = Gamma E w_c + Gamma c + box(r)`` with
+      ``r_i = sum_j w_r,j int_0^h |(e^{As} E)_ij| ds``, the integral of a
+      sign-definite entry taken exactly, otherwise bounded by
+      ``h |E_ij| + h^2/2 (|A| e^{|A| h} |E|)_ij``.
+    * Time-interval set over ``[t_k, t_k + h]``: every trajectory satisfies
+      ``x(t) in (I + tA) X_k + t E W + t c + t^2 [-K, K]`` with
+      ``K = 1/2 |A|^2 e^{|A|h} |X_k| + 1/2 |A| e^{|A|h} (|E| |W| + |c|)``
+      (Taylor remainders in elementwise absolute values, as in the Phi-matrices
+      of Frehse et al., CAV 2011, instead of norms). The support function of
+      the right side is convex in ``t``, so its maximum over ``[0, h]`` is at
+      ``t = 0`` or ``t = h``: the interval set is exact at ``t_k`` (no bloating
+      of the initial set, which matters when it touches a relaxation box) and
+      the error is ``O(h^2 |A|^2 |x|)``, tight for the stiff loop
+      (``||A||_inf ~ 430``) because ``|A|`` enters entrywise.
+    """
+
+    step: float = 1e-3
+    chunk: int = 50
+    max_generators: int = 240
+    #: relative and absolute bloat of a symbolic state when it is in no earlier one
+    widen: float = 2e-3
+    widen_abs: float = 1e-9
+    #: stop after this many periods of the monitor without a fixpoint
+    max_periods: int = 40
+
+    def __post_init__(self) -> None:
+        if not self.step > 0:
+            raise SpecificationError(f"step must be > 0, got {self.step}")
+        if self.chunk < 1 or self.max_generators < 24:
+            raise SpecificationError("chunk must be >= 1 and max_generators >= 24")
+
+
+@dataclass(frozen=True)
+class BoxTemplatePWA:
+    """Box-template reachability of discrete-time PWA systems with splitting and aggregation.
+
+    Each set is a box; in every step it is split by the regions it meets (an LP
+    per region decides emptiness), each piece mapped by its mode and bounded
+    in the box template by LPs (support functions of ``F_i (X cap R_i)``, as
+    template polyhedra in SpaceEx, Frehse et al., CAV 2011), plus the mode's
+    disturbance box. When more than ``max_sets`` pieces exist they are
+    aggregated into their interval hull (Hylaa's aggregation, Bak and Duggirala,
+    HSCC 2017).
+    """
+
+    max_sets: int = 8
+    widen: float = 2e-3
+    widen_abs: float = 1e-9
+    max_periods: int = 40
+
+    def __post_init__(self) -> None:
+        if self.max_sets < 1:
+            raise SpecificationError(f"max_sets must be >= 1, got {self.max_sets}")
