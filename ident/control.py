@@ -9,6 +9,13 @@ so the closed loop has the characteristic polynomial
 ``J s^2 + K_f s + K_I``. Placing its roots at ``s1, s2`` gives
 ``K_I = J s1 s2`` and ``K_f = -J (s1 + s2)``. With the paper's poles
 ``20 (-sqrt(2)/2 +- i sqrt(2)/2)``: ``K_I = 400 J`` and ``K_f = 28.284 J``.
+
+Around it, :func:`design_outer` places the attitude, vertical-speed and height
+loops (and a horizontal position loop the paper does not need) 5 to 8 times
+slower than the loop each wraps, and :class:`NestedController` runs the whole
+cascade at a fixed step for the flight simulator (:mod:`ident.sim`). This lives
+in ``ident`` because the simulator needs it and ``ident`` never imports
+``reach``; ``reach.controller`` builds its closed loops from here.
 """
 
 from __future__ import annotations

@@ -190,12 +190,20 @@ def make_scenario(
     A = 1.0 if amplitude is None else float(amplitude)
     w8 = 2.0 * np.pi / 8.0
 
-    def figure8(t: float) -> Setpoint:
+    def lemniscate(t: float) -> np.ndarray:
         s = _window(t, SETTLE_S, end, ramp=2.0)
         tau = max(t - SETTLE_S, 0.0)
-        pos = (s * A * np.sin(w8 * tau), s * 0.5 * A * np.sin(2 * w8 * tau), HOVER_HEIGHT)
-        vel = (s * A * w8 * np.cos(w8 * tau), s * A * w8 * np.cos(2 * w8 * tau), 0.0)
-        acc = (-s * A * w8**2 * np.sin(w8 * tau), -s * 2.0 * A * w8**2 * np.sin(2 * w8 * tau), 0.0)
-        return Setpoint("position", position=pos, velocity=vel, acceleration=acc)
+        return s * np.array([A * np.sin(w8 * tau), 0.5 * A * np.sin(2 * w8 * tau)])
+
+    def figure8(t: float) -> Setpoint:
+        h = 1e-3  # feed-forward by central differences, so the fade-in ramps are included
+        p0, pm, pp = lemniscate(t), lemniscate(t - h), lemniscate(t + h)
+        vel, acc = (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / (h * h)
+        return Setpoint(
+            "position",
+            position=(p0[0], p0[1], HOVER_HEIGHT),
+            velocity=(vel[0], vel[1], 0.0),
+            acceleration=(acc[0], acc[1], 0.0),
+        )
 
     return Scenario(name, T, figure8, f"figure eight {A} m x {A / 2} m, period 8 s, at 1 m")

@@ -93,7 +93,6 @@ from .quadrotor import (
     YAW_SIGNS,
     QuadrotorParams,
     allocation_matrix,
-    euler_to_quaternion,
     quaternion_dynamics,
     quaternion_to_euler,
     quaternion_to_rotation,
@@ -568,6 +567,7 @@ def write_flight(
     variables: str = "full",
     csv_rate_hz: float = 100.0,
     truth_every: int = 1,
+    truth_float32: bool = False,
 ) -> list[Path]:
     """Write a flight as a real log with its ground truth beside.
 
@@ -587,6 +587,9 @@ def write_flight(
         Row rate of the CSV [Hz] (a divisor of the controller rate).
     truth_every
         Keep every n-th row of the truth table (1: all).
+    truth_float32
+        Store the truth table's columns (except ``t``) as float32, to make
+        small sample files.
 
     Returns
     -------
@@ -621,8 +624,12 @@ def write_flight(
     json_path, table_path = truth_paths(out)
     doc = truth_document(result, out, fmt, rate)
     doc["truth_every"] = truth_every
+    doc["truth_dtype"] = "float32" if truth_float32 else "float64"
     json_path.write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
-    result.truth.iloc[::truth_every].reset_index(drop=True).to_parquet(table_path, compression="zstd", index=False)
+    table = result.truth.iloc[::truth_every].reset_index(drop=True)
+    if truth_float32:
+        table = table.astype({c: np.float32 for c in table.columns if c != "t"})
+    table.to_parquet(table_path, compression="zstd", index=False)
     return [out, json_path, table_path]
 
 
@@ -709,7 +716,7 @@ def simulate_thrust_stand(
                             F.sum() / G0 * 1000.0 + weight_std_g * rng.standard_normal(),
                             pwm,
                             vbat + vbat_std * rng.standard_normal(),
-                            *np.rint(np.clip(rpm + rpm_std * rng.standard_normal(4), 0, None) * (rpm > 0)),
+                            *np.rint(np.clip(rpm + rpm_std * rng.standard_normal(4), 0, None) * (rpm > 500.0)),
                             current,
                             t,
                             sweep,

@@ -21,6 +21,9 @@ from reach.errors import ReachError
 #: Subcommand modules, in the order ``quadid --help`` lists them.
 SUBCOMMANDS: tuple[str, ...] = (
     "ingest",
+    "design",
+    "simulate",
+    "verify",
 )
 
 

@@ -1,0 +1,54 @@
+"""Regenerate the sample logs of ``logs/`` (deterministic: same files on every run).
+
+All flights are of one simulated Crazyflie 2.1 (``crazyflie21(VEHICLE_SEED)``:
+X frame, 29 g, per-motor variation drawn from the seed), flown by
+:func:`ident.sim.simulate_flight`:
+
+* ``cf21-chirp.usd``: 20 s, chirps on the rate references of all three axes
+  (identification data), uSD binary v2 at 500 Hz;
+* ``cf21-multisine.usd``: 10 s, multisines on the three rate references
+  (validation data, the same vehicle, a later battery state);
+* ``cf21-hover.csv``: 6 s position hold, cfclient CSV at 100 Hz.
+
+Each log has ``NAME.truth.json`` (true parameters, rotor constants, mixer,
+noise levels and biases, controller) and ``NAME.truth.parquet`` (noise-free
+states; here every 5th controller tick, i.e. 100 Hz, in float32, to keep the
+folder under 2 MB) beside it; see the docstring of :mod:`ident.sim`.
+
+Run from the repository root: ``python logs/make_samples.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from ident.sim import crazyflie21, simulate_flight, write_flight
+
+VEHICLE_SEED = 21
+HERE = Path(__file__).resolve().parent
+
+#: (file, scenario, flight seed, duration [s], initial state of charge, format)
+SAMPLES = (
+    ("cf21-chirp.usd", "chirp", 1, 20.0, 0.95, "usd"),
+    ("cf21-multisine.usd", "multisine", 2, 10.0, 0.85, "usd"),
+    ("cf21-hover.csv", "hover", 3, 6.0, 0.8, "csv"),
+)
+
+
+def main() -> None:
+    """Write every sample and print its files and sizes."""
+    vehicle = crazyflie21(VEHICLE_SEED)
+    total = 0
+    for name, scenario, seed, duration, soc, fmt in SAMPLES:
+        result = simulate_flight(scenario, replace(vehicle, initial_soc=soc), seed=seed, duration=duration)
+        paths = write_flight(result, HERE / name, fmt, variables="ident", truth_every=5, truth_float32=True)
+        for p in paths:
+            size = p.stat().st_size
+            total += size
+            print(f"{p.name:32s} {size:9d} bytes")
+    print(f"{'total':32s} {total:9d} bytes")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""``quadid design``: controller gains by pole placement (da Cunha 2015).
+
+``quadid design rate [--model FILE] [--poles=P1,P2 | --wn W --zeta Z] [--json]``
+prints the rate-loop gains K_I, K_f per axis. Poles are Python complex literals
+separated by a comma, e.g. ``--poles=-14.142+14.142j,-14.142-14.142j``
+(write ``--poles=`` with the equals sign, since they start with a minus);
+``--wn``/``--zeta`` place ``-zeta wn +- i wn sqrt(1 - zeta^2)`` instead. Default:
+the paper's ``20 (-sqrt(2)/2 +- i sqrt(2)/2)``. JSON::
+
+    {"model": PATH, "axes": {"p": {"K_I": .., "K_f": .., "J": .., "poles": [[re, im], [re, im]]},
+                             "q": {...}, "r": {...}}}
+
+``quadid design outer [--ratio R] [--poles ... | --wn --zeta] [--json]`` prints the
+outer-loop gains (attitude, vertical speed, height, horizontal position) placed
+``R`` (5..8) times slower than the loop each wraps; JSON ``{"ratio": R,
+"eigenvalues": {...}, "gains": {...}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict
+
+import numpy as np
+
+from ident.control import PAPER_RATE_POLES, design_outer, design_rate, rate_bandwidth
+from ident.errors import IdentError
+from ident.modelio import load_model
+from ident.quadrotor import QuadrotorParams
+
+from .modelpath import resolve_model
+from .output import emit_json
+
+DEFAULT_MODEL = "models/crazyflie1-paper.json"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``design`` and its ``rate`` and ``outer`` actions."""
+    p = subparsers.add_parser("design", help="controller gains by pole placement (rate loop, outer loops)")
+    p.add_argument("loop", choices=("rate", "outer"), help="which loop to design")
+    p.add_argument("--model", default=None, help=f"quadrotor model file (default {DEFAULT_MODEL})")
+    p.add_argument("--poles", default=None, help="two rate-loop poles, e.g. --poles=-14.142+14.142j,-14.142-14.142j")
+    p.add_argument("--wn", type=float, default=None, help="rate-loop natural frequency [rad/s] (with --zeta)")
+    p.add_argument("--zeta", type=float, default=None, help="rate-loop damping ratio (with --wn)")
+    p.add_argument("--ratio", type=float, default=5.0, help="outer-loop time-scale separation, 5..8 (default 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.set_defaults(func=run)
+
+
+class DesignOptionError(IdentError, ValueError):
+    """Bad pole or ratio options on the command line."""
+
+
+def parse_poles(args: argparse.Namespace) -> tuple[complex, complex]:
+    """The rate-loop poles from ``--poles`` or ``--wn``/``--zeta`` (default: the paper's)."""
+    if args.poles is not None and (args.wn is not None or args.zeta is not None):
+        raise DesignOptionError("give either --poles or --wn/--zeta, not both")
+    if args.poles is not None:
+        try:
+            poles = tuple(complex(tok.strip().replace(" ", "")) for tok in args.poles.split(","))
+        except ValueError:
+            raise DesignOptionError(f"--poles {args.poles!r}: not two comma-separated complex numbers") from None
+        if len(poles) != 2:
+            raise DesignOptionError(f"--poles {args.poles!r}: need exactly two poles, got {len(poles)}")
+        return poles  # type: ignore[return-value]
+    if args.wn is not None or args.zeta is not None:
+        if args.wn is None or args.zeta is None:
+            raise DesignOptionError("--wn and --zeta go together")
+        if not (args.wn > 0 and args.zeta > 0):
+            raise DesignOptionError("--wn and --zeta must be positive")
+        re = -args.zeta * args.wn
+        if args.zeta < 1:
+            im = args.wn * math.sqrt(1 - args.zeta**2)
+            return complex(re, im), complex(re, -im)
+        d = args.wn * math.sqrt(args.zeta**2 - 1)
+        return complex(re + d, 0), complex(re - d, 0)
+    return PAPER_RATE_POLES
+
+
+def _pairs(poles) -> list[list[float]]:
+    return [[float(p.real), float(p.imag)] for p in poles]
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the designed gains."""
+    poles = parse_poles(args)
+    if args.loop == "outer":
+        try:
+            outer = design_outer(poles, ratio=args.ratio)
+        except ValueError as exc:
+            raise DesignOptionError(str(exc)) from None
+        lam1 = rate_bandwidth(poles) / args.ratio
+        doc = {
+            "ratio": args.ratio,
+            "rate_poles": _pairs(poles),
+            "eigenvalues": {
+                "attitude": -lam1,
+                "vertical_speed": [-lam1, -lam1],
+                "height": -lam1 / args.ratio,
+                "horizontal_position": [-lam1 / args.ratio, -lam1 / args.ratio],
+            },
+            "gains": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(outer).items()},
+        }
+        if args.json:
+            emit_json(doc)
+        else:
+            print(f"outer loops {args.ratio:g}x slower than the loop each wraps (rate loop |s| = {rate_bandwidth(poles):.4g} rad/s)")
+            for k, v in doc["gains"].items():
+                print(f"  {k:8s} {v}")
+        return 0
+    path = resolve_model(args.model, DEFAULT_MODEL)
+    model = load_model(path)
+    if not isinstance(model, QuadrotorParams):
+        raise DesignOptionError(f"{path}: a {type(model).__name__}, not a quadrotor model")
+    try:
+        gains = design_rate(model.J, poles)
+    except ValueError as exc:
+        raise DesignOptionError(str(exc)) from None
+    axes = {
+        axis: {"K_I": float(gains.K_I[i]), "K_f": float(gains.K_f[i]), "J": float(model.J[i]), "poles": _pairs(gains.poles)}
+        for i, axis in enumerate("pqr")
+    }
+    if args.json:
+        emit_json({"model": str(path), "axes": axes})
+        return 0
+    print(f"rate loop of {model.name} ({path}), poles {', '.join(f'{p:.5g}' for p in gains.poles)}")
+    print(f"  {'axis':4s} {'J [kg m^2]':>12s} {'K_I':>12s} {'K_f':>12s}")
+    for axis, a in axes.items():
+        print(f"  {axis:4s} {a['J']:12.5e} {a['K_I']:12.5e} {a['K_f']:12.5e}")
+    return 0
