@@ -52,10 +52,10 @@ class ResidualBound:
         How validation data was obtained: ``"level-kfold-K"`` (PWM levels held
         out), ``"files"`` (separate tables) or ``"none"``.
     per_motor_bound_n
-        Bound of one motor's thrust error [N]: the largest total error seen
-        (validation when there is some, else training) divided by the number of
-        motors. The stand drives all motors with the same PWM and weighs their
-        sum, so this assumes the motors err alike.
+        Bound of one motor's thrust error [N]: the largest total error seen on
+        training or validation data divided by the number of motors. The stand
+        drives all motors with the same PWM and weighs their sum, so this
+        assumes the motors err alike.
     """
 
     train_rms_g: float
@@ -95,9 +95,12 @@ class LagModel:
     """Dynamics between a command and what the stand reads, fitted with the map.
 
     The reading follows ``z[k] = z[k-1] + alpha (y[k] - z[k-1])`` of the steady
-    value ``y[k]`` (for two-stage maps: the rotor speed follows its steady value
-    so), seen ``delay_rows`` rows later. Rows are the table's rows: with
-    ``dt`` seconds per row, the time constant is ``-dt / ln(1 - alpha)``.
+    value ``y[k]``, seen ``delay_rows`` rows later. For two-stage maps the rotor
+    speed follows its steady value by the firmware's system-id law
+    ``w[k+1] = w[k] + alpha (w_ss - w[k]) + beta (w_ss^2 - w[k]^2)`` and the
+    thrust is read ``delay_rows`` rows later. Rows are the table's rows: with
+    ``dt`` seconds per row (and ``beta = 0``), the time constant is
+    ``-dt / ln(1 - alpha)``.
 
     Attributes
     ----------
@@ -106,22 +109,28 @@ class LagModel:
     delay_rows
         Dead time of the reading [rows].
     source
-        ``"reading"`` (fitted on the load-cell reading) or ``"rpm"`` (motor
-        dynamics fitted on the logged speeds, delay of the reading behind them).
+        ``"reading"`` (fitted on the load-cell reading), ``"rpm"`` (motor
+        dynamics fitted on the logged speeds, delay of the reading behind them)
+        or ``"flight thrust"``.
+    beta_per_row
+        Speed-squared rate ``beta`` [1/(rad/s) per row] of the two-stage law (0 otherwise).
     """
 
     alpha_per_row: float
     delay_rows: int
     source: str
+    beta_per_row: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""
-        return {"alpha_per_row": self.alpha_per_row, "delay_rows": self.delay_rows, "source": self.source}
+        return {"alpha_per_row": self.alpha_per_row, "delay_rows": self.delay_rows, "source": self.source,
+                "beta_per_row": self.beta_per_row}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> LagModel:
         """Inverse of :meth:`to_dict`."""
-        return cls(float(data["alpha_per_row"]), int(data["delay_rows"]), str(data["source"]))
+        return cls(float(data["alpha_per_row"]), int(data["delay_rows"]), str(data["source"]),
+                   float(data.get("beta_per_row", 0.0)))
 
 
 @register_model("rotor_map", version=1)
@@ -143,6 +152,11 @@ class RotorMap:
         Where ``torque_coef`` comes from.
     pwm_range, vbat_range
         Input range of the fitting data (PWM counts, volts).
+    support
+        Where in that box the data lie, shape (k, 4): rows ``(pwm_lo, pwm_hi,
+        vbat_lo, vbat_hi)`` of the voltages seen in bands of PWM. A battery
+        sagging under load ties vbat to PWM, so a stand table covers a band,
+        not the box; empty when unknown.
     residual
         Error bound on fitting and validation data, or ``None`` (published maps).
     n_motors
@@ -163,6 +177,7 @@ class RotorMap:
     n_motors: int = 4
     lag: LagModel | None = None
     source: str = ""
+    support: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
     def __post_init__(self) -> None:
         fam = family(self.family)
@@ -173,8 +188,10 @@ class RotorMap:
                 f"got {coef.shape}"
             )
         torque = np.asarray(self.torque_coef, dtype=float).reshape(2)
-        for arr in (coef, torque):
+        support = np.asarray(self.support, dtype=float).reshape(-1, 4)
+        for arr in (coef, torque, support):
             arr.setflags(write=False)
+        object.__setattr__(self, "support", support)
         object.__setattr__(self, "coef", coef)
         object.__setattr__(self, "torque_coef", torque)
         object.__setattr__(self, "pwm_range", (float(self.pwm_range[0]), float(self.pwm_range[1])))
@@ -199,6 +216,19 @@ class RotorMap:
             (p >= self.pwm_range[0]) & (p <= self.pwm_range[1])
             & (v >= self.vbat_range[0]) & (v <= self.vbat_range[1])
         )
+
+    def in_support(self, pwm: ArrayLike, vbat: ArrayLike) -> np.ndarray:
+        """Whether each (PWM, vbat) lies in a PWM band of :attr:`support` at a voltage seen there.
+
+        Falls back to :meth:`in_range` when the support is unknown.
+        """
+        p, v = np.broadcast_arrays(np.asarray(pwm, dtype=float), np.asarray(vbat, dtype=float))
+        if not len(self.support):
+            return self.in_range(p, v)
+        inside = np.zeros(p.shape, dtype=bool)
+        for p_lo, p_hi, v_lo, v_hi in self.support:
+            inside |= (p >= p_lo) & (p <= p_hi) & (v >= v_lo) & (v <= v_hi)
+        return inside
 
     def _per_motor(self, fn, pwm: ArrayLike, vbat: ArrayLike, motor: int | None) -> np.ndarray:
         p = np.asarray(pwm, dtype=float)
@@ -286,6 +316,7 @@ class RotorMap:
             "torque_coef": {"k_tau": float(self.torque_coef[0]), "c_tau": float(self.torque_coef[1])},
             "torque_source": self.torque_source,
             "valid_range": {"pwm": list(self.pwm_range), "vbat": list(self.vbat_range)},
+            "support": {"columns": ["pwm_lo", "pwm_hi", "vbat_lo", "vbat_hi"], "rows": self.support.tolist()},
             "residual": None if self.residual is None else self.residual.to_dict(),
             "n_motors": self.n_motors,
             "lag": None if self.lag is None else self.lag.to_dict(),
@@ -310,6 +341,7 @@ class RotorMap:
             n_motors=int(data["n_motors"]),
             lag=None if data.get("lag") is None else LagModel.from_dict(data["lag"]),
             source=str(data.get("source", "")),
+            support=np.asarray(data.get("support", {}).get("rows", []), dtype=float).reshape(-1, 4),
         )
 
     def with_torque(self, k_tau: float, c_tau: float, source: str) -> RotorMap:

@@ -13,6 +13,9 @@ dcmotor             v = a F + b sqrt(F) + c,  a, b, c >= 0                a b c
 two_stage_rpm       omega_ss = s0 + s1 v + s2 v^2,  F = k1 w + k2 w^2     s0 s1 s2 k1 k2
 ==================  ===================================================  ===============
 
+Polynomial thrusts are clamped at 0 (a rotor does not pull) and fitted only
+on readings from the lowest PWM at which the rotors spin up.
+
 ``dcmotor`` is the voltage-dependent family of this package. It is the steady
 state of a brushed DC motor driving a propeller: with armature resistance R,
 back-EMF and torque constant k, propeller drag torque k_q omega^2 plus a
@@ -148,7 +151,7 @@ def evaluate(name: str, coef: np.ndarray, pwm: np.ndarray, vbat: np.ndarray) -> 
     fam = family(name)
     pwm_a, vbat_a = np.broadcast_arrays(np.asarray(pwm, dtype=float), np.asarray(vbat, dtype=float))
     if fam.features is not None:
-        return fam.features(pwm_a, vbat_a) @ np.asarray(coef, dtype=float)
+        return np.maximum(fam.features(pwm_a, vbat_a) @ np.asarray(coef, dtype=float), 0.0)
     if name == "dcmotor":
         return dcmotor_thrust(coef, pwm_a, vbat_a)
     omega = steady_speed(coef, pwm_a, vbat_a)

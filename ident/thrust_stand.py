@@ -19,7 +19,7 @@ follow with a lag, and the load cell often holds one reading for several rows
 arrives and :func:`steady_mask` the rows where command, reading and rotor speeds
 have settled; when a sweep never settles (the Bitcraze 2021 table steps every
 10 rows while the motors need about 30 rows to settle) the fit models the
-measurement dynamics instead (see :mod:`ident.rotor`).
+measurement dynamics instead (see :mod:`ident.rotor_fit`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -241,24 +240,26 @@ def read_thrust_stand(
     )
 
 
-def estimate_tare(table: StandTable) -> float:
+def estimate_tare(table: StandTable, default: float = 0.0) -> float:
     """The load-cell reading with the motors at rest [gram-force].
 
     The median reading over the rows with PWM 0 (and, when logged, all rotor
-    speeds 0); 0.0 when there are no such rows.
+    speeds 0); ``default`` when there are no such rows.
     """
     rest = table.pwm == 0
     if table.rpm is not None:
         rest &= np.all(table.rpm == 0, axis=1)
-    return float(np.median(table.force_g[rest])) if rest.any() else 0.0
+    return float(np.median(table.force_g[rest])) if rest.any() else float(default)
 
 
-def reading_updates(force: np.ndarray) -> np.ndarray:
-    """Rows where the load cell delivers a new reading.
+def reading_updates(force: np.ndarray, *, last: bool = False) -> np.ndarray:
+    """Rows where the load cell delivers a new reading (or, with ``last``, its last row).
 
     A load cell read slower than the table is written holds its value for
     several rows. A row is an update when its value differs from the row
-    before (the first row always is). When fewer than 1 row in 20 repeats its
+    before (the first row always is); with ``last=True`` the row kept for each
+    held reading is its last one instead (the one a steady test over the rows
+    before it can vouch for). When fewer than 1 row in 20 repeats its
     predecessor the reading is taken as not held and every row is an update.
 
     Returns
@@ -270,7 +271,7 @@ def reading_updates(force: np.ndarray) -> np.ndarray:
     changed = np.r_[True, np.diff(values) != 0]
     if changed.mean() > 0.95:
         return np.ones_like(changed)
-    return changed
+    return np.r_[changed[1:], True] if last else changed
 
 
 def level_ids(pwm: np.ndarray) -> np.ndarray:
@@ -296,6 +297,19 @@ def level_folds(pwm: np.ndarray, levels: Sequence[float], k: int) -> np.ndarray:
     return np.array([order.get(float(v), -1) for v in np.asarray(pwm)], dtype=int)
 
 
+def noise_std(values: np.ndarray) -> float:
+    """Robust estimate of white measurement noise: from the median absolute second difference.
+
+    Second differences cancel steps' plateaus and linear creeps, so the
+    estimate is that of the noise, not of the sweep (``sigma = 1.4826 median
+    |x[i+1] - 2 x[i] + x[i-1]| / sqrt(6)``).
+    """
+    x = np.asarray(values, dtype=float)
+    if x.size < 3:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(np.diff(x, 2))) / np.sqrt(6.0))
+
+
 def steady_mask(
     table: StandTable,
     *,
@@ -303,13 +317,16 @@ def steady_mask(
     force_tol_g: float = 0.2,
     force_rel_tol: float = 0.01,
     rpm_rel_tol: float = 0.01,
+    noise_sigmas: float = 6.0,
 ) -> np.ndarray:
     """Rows where the command, the reading and the rotor speeds have settled.
 
     Row ``i`` is steady when the PWM (> 0) has been the same for the last
     ``settle_rows`` rows ``i - settle_rows + 1 .. i`` and over those rows the
-    reading varies by at most ``max(force_tol_g, force_rel_tol * |reading|)``
-    and each rotor speed (when logged) by at most ``rpm_rel_tol`` of its value.
+    reading varies by at most ``max(force_tol_g, force_rel_tol * |reading|,
+    noise_sigmas * noise)`` and each rotor speed (when logged) by at most
+    ``max(rpm_rel_tol * speed, noise_sigmas * noise)``, with the noise of each
+    signal estimated by :func:`noise_std`.
 
     Returns
     -------
@@ -324,25 +341,21 @@ def steady_mask(
         return steady
     windows = np.lib.stride_tricks.sliding_window_view
     last = slice(settle_rows - 1, None)
-    pwm_w = windows(table.pwm, settle_rows)
-    force_w = windows(table.force_g, settle_rows)
-    ok = (pwm_w.min(axis=1) == pwm_w.max(axis=1)) & (table.pwm[last] > 0)
-    spread = force_w.max(axis=1) - force_w.min(axis=1)
-    ok &= spread <= np.maximum(force_tol_g, force_rel_tol * np.abs(table.force_g[last]))
+
+    def spread(x: np.ndarray) -> np.ndarray:
+        w = windows(x, settle_rows)
+        return w.max(axis=1) - w.min(axis=1)
+
+    ok = (spread(table.pwm) == 0) & (table.pwm[last] > 0)
+    force_noise = noise_sigmas * noise_std(table.force_g)
+    ok &= spread(table.force_g) <= np.maximum.reduce(
+        [np.full(n - settle_rows + 1, force_tol_g), force_rel_tol * np.abs(table.force_g[last]),
+         np.full(n - settle_rows + 1, force_noise)]
+    )
     if table.rpm is not None:
         for m in range(table.n_motors):
-            rpm_w = windows(table.rpm[:, m], settle_rows)
-            rpm_spread = rpm_w.max(axis=1) - rpm_w.min(axis=1)
-            ok &= rpm_spread <= rpm_rel_tol * np.abs(table.rpm[last, m])
+            speed = table.rpm[:, m]
+            tol = np.maximum(rpm_rel_tol * np.abs(speed[last]), noise_sigmas * noise_std(speed))
+            ok &= spread(speed) <= tol
     steady[last] = ok
     return steady
-
-
-def source_paths(tables: Sequence[StandTable]) -> dict[str, str]:
-    """``{path: sha256}`` of the tables read from files (for provenance)."""
-    return {t.path: t.sha256 for t in tables if t.sha256}
-
-
-def table_name(table: StandTable) -> str:
-    """Short name of a table for reports (its file stem)."""
-    return Path(table.path).stem

@@ -1,0 +1,239 @@
+"""``quadid fit rotor``: fit a rotor map (PWM, vbat -> thrust, torque) to thrust-stand tables.
+
+::
+
+    quadid fit rotor DATA... [--family auto|FAMILY] [--method auto|steady|dynamic]
+                     [--validate DATA...] [--folds K] [-o models/rotor-NAME.json]
+                     [--json] [--plot FILE.png]
+                     [--columns pwm=COL,vbat=COL,force=COL[,rpm=COL+COL...]]
+                     [--force-unit g|kg|N] [--motors N]
+
+DATA are thrust-stand CSV files (the Bitcraze/IMRCLab layout, or any layout with
+``--columns``). The family is chosen by cross-validation by PWM level among the
+admissible ones (see :mod:`ident.rotor_fit`). ``--json`` prints one document::
+
+    {"family": .., "method": "steady"|"dynamic", "coefficients": {"names": [..], "values": [[..]]},
+     "formula": .., "train_rmse_g": .., "validation_rmse_g": .., "validation_max_g": ..,
+     "validation": "level-kfold-5"|"files",
+     "residual_bound": {"rms_g": .., "max_g": .., "per_motor_n": ..},
+     "valid_range": {"pwm": [lo, hi], "vbat": [lo, hi]},
+     "support": {"columns": ["pwm_lo", "pwm_hi", "vbat_lo", "vbat_hi"], "rows": [[..], ..]},
+     "lag": {..}|null,
+     "torque": {"k_tau": .., "c_tau": .., "source": ..}, "tare_g": [..],
+     "families": [{"family", "admissible", "score_g", "validation_rmse_g", "validation_max_g",
+                   "train_rmse_g", "files_rmse_g", "note"}, ..],
+     "published": {"forster2015": {"raw": .., "tare_corrected": ..}, "firmware_cf21_legacy": {..}},
+     "inputs": [{"path": .., "sha256": ..}], "model_file": PATH|null, "plot": PATH|null}
+
+All errors are of the total thrust in gram-force over every row with PWM > 0
+(``published.*.raw`` against the raw reading, as published figures are).
+
+With ``--flight`` DATA is one flight log (any format ``quadid ingest`` reads);
+the thrust gains per motor over a base map (``--base``: a rotor-map file or a
+published map), the thrust lag and the torque coefficients are identified
+(:mod:`ident.rotor_flight`); ``--mass`` and ``--inertia Jx,Jy,Jz`` turn the
+identified ratios into physical values, and ``-o`` (which needs ``--mass``)
+saves the scaled per-motor map. JSON: ``{"mode": "flight", "identified": {..},
+"physical": {..}, "lag": {..}, "residual_rms": {..}, "rows": N,
+"not_identified": [..], "base": .., "inputs": [..], "model_file": PATH|null}``,
+each estimate as ``{"value", "std", "ci95": [lo, hi], "unit"}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from ident.errors import FitError
+from ident.modelio import file_sha256, load_model, make_provenance, save_model
+from ident.readers import read_log
+from ident.rotor import RotorMap, published_map
+from ident.rotor_families import PUBLISHED
+from ident.rotor_flight import fit_rotor_flight
+from ident.rotor_families import FAMILIES
+from ident.rotor_fit import RotorFit, fit_rotor_stand, plot_rotor_fit
+from ident.thrust_stand import StandTable, read_thrust_stand
+
+from .output import emit_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``rotor`` parser to the ``fit`` subcommand's subparsers."""
+    p = subparsers.add_parser(
+        "rotor",
+        help="fit a rotor map (PWM, vbat -> thrust, torque) to thrust-stand tables",
+        description=(
+            "Fit the static rotor map F(PWM, vbat) of a family chosen by cross-validation by PWM "
+            "level, with its residual bound, from thrust-stand CSV tables; save it as versioned JSON."
+        ),
+    )
+    p.add_argument("data", nargs="+", metavar="DATA", help="thrust-stand CSV tables (one flight log with --flight)")
+    p.add_argument("--family", default="auto", choices=["auto", *FAMILIES], help="model family (default auto)")
+    p.add_argument("--method", default="auto", choices=["auto", "steady", "dynamic"],
+                   help="steady rows only, or fit through the stand's lag (default auto)")
+    p.add_argument("--validate", nargs="+", default=[], metavar="DATA", help="separate validation tables")
+    p.add_argument("--folds", type=int, default=5, help="cross-validation folds by PWM level (default 5)")
+    p.add_argument("-o", "--output", metavar="FILE", help="write the model file (e.g. models/rotor-NAME.json)")
+    p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--plot", metavar="FILE.png", help="save a figure of data, fit and residuals")
+    p.add_argument("--columns", metavar="MAP",
+                   help="column map pwm=COL,vbat=COL,force=COL[,rpm=COL+COL+...] (default: Bitcraze layout)")
+    p.add_argument("--force-unit", default="g", choices=("g", "kg", "N"), help="unit of the force column")
+    p.add_argument("--motors", type=int, default=4, help="motors the force column is the total of (default 4)")
+    flight = p.add_argument_group("in-flight identification")
+    flight.add_argument("--flight", action="store_true", help="DATA is one flight log, not thrust-stand tables")
+    flight.add_argument("--base", default="firmware_cf21_legacy",
+                        help=f"base rotor map: a model file or one of {', '.join(PUBLISHED)}")
+    flight.add_argument("--mass", type=float, help="vehicle mass [kg]")
+    flight.add_argument("--inertia", metavar="JX,JY,JZ", help="principal inertias [kg m^2]")
+    flight.add_argument("--arm", type=float, default=0.046, help="arm length [m] (default 0.046)")
+    flight.add_argument("--config", default="X", choices=("X", "+"), help="frame layout (default X)")
+    flight.add_argument("--rate", type=float, default=500.0, help="resampling rate of the log [Hz] (default 500)")
+    p.set_defaults(func=run)
+
+
+def _column_map(text: str | None) -> dict[str, object] | None:
+    if text is None:
+        return None
+    out: dict[str, object] = {}
+    for item in text.split(","):
+        key, sep, value = item.partition("=")
+        if not sep or key.strip() not in ("pwm", "vbat", "force", "rpm") or not value.strip():
+            raise FitError(f"--columns: expected pwm=COL,vbat=COL,force=COL[,rpm=COL+COL], got {item!r}")
+        out[key.strip()] = value.strip().split("+") if key.strip() == "rpm" else value.strip()
+    return out
+
+
+def _read(paths: list[str], args: argparse.Namespace) -> list[StandTable]:
+    columns = _column_map(args.columns)
+    return [read_thrust_stand(p, columns, force_unit=args.force_unit, n_motors=args.motors) for p in paths]
+
+
+def document(fit: RotorFit, tables: list[StandTable], model_file: str | None, plot: str | None) -> dict[str, Any]:
+    """The JSON document of a fit (see the module docstring)."""
+    rmap = fit.map
+    res = rmap.residual
+    doc = rmap.to_dict()
+    return {
+        "family": rmap.family,
+        "method": fit.method,
+        "formula": doc["formula"],
+        "coefficients": {"names": doc["coef_names"], "values": doc["coef"]},
+        "train_rmse_g": res.train_rms_g,
+        "validation_rmse_g": res.validation_rms_g,
+        "validation_max_g": res.validation_max_g,
+        "validation": res.validation,
+        "residual_bound": {
+            "rms_g": res.validation_rms_g,
+            "max_g": max(res.train_max_g, res.validation_max_g or 0.0),
+            "per_motor_n": res.per_motor_bound_n,
+        },
+        "valid_range": doc["valid_range"],
+        "support": doc["support"],
+        "lag": doc["lag"],
+        "torque": {**doc["torque_coef"], "source": rmap.torque_source},
+        "tare_g": list(fit.tare_g),
+        "families": [s.to_dict() for s in fit.scores],
+        "published": fit.published,
+        "inputs": [{"path": t.path, "sha256": t.sha256} for t in tables],
+        "model_file": model_file,
+        "plot": plot,
+    }
+
+
+def _base_map(name: str) -> RotorMap:
+    if name in PUBLISHED:
+        return published_map(name)
+    model = load_model(name)
+    if not isinstance(model, RotorMap):
+        raise FitError(f"{name}: not a rotor_map model file")
+    return model
+
+
+def run_flight(args: argparse.Namespace) -> int:
+    """In-flight identification from one log; returns the exit code."""
+    if len(args.data) != 1:
+        raise FitError("--flight fits one flight log per run")
+    if args.plot or args.validate:
+        raise FitError("--plot and --validate are for thrust-stand fits, not with --flight")
+    if args.output and args.mass is None:
+        raise FitError("-o with --flight needs --mass (without it the thrust is known only per unit mass)")
+    inertia = None
+    if args.inertia:
+        try:
+            inertia = [float(v) for v in args.inertia.split(",")]
+        except ValueError:
+            raise FitError(f"--inertia: expected JX,JY,JZ, got {args.inertia!r}") from None
+        if len(inertia) != 3:
+            raise FitError(f"--inertia: expected 3 values, got {args.inertia!r}")
+    log = read_log(args.data[0])
+    fit = fit_rotor_flight(log.to_frame(args.rate), _base_map(args.base), rate_hz=args.rate, mass=args.mass,
+                           inertia=inertia, arm=args.arm, config=args.config)
+    model_file = None
+    inputs = {args.data[0]: file_sha256(args.data[0])}
+    if args.output:
+        provenance = make_provenance(
+            inputs=[args.base] if args.base not in PUBLISHED else [],
+            input_sha256=inputs,
+            options={"command": "fit rotor --flight", "base": args.base, "mass": args.mass, "inertia": inertia,
+                     "arm": args.arm, "config": args.config, "rate": args.rate},
+        )
+        model_file = str(save_model(fit.map, args.output, provenance=provenance))
+    doc = {"mode": "flight", **fit.to_dict(), "base": args.base,
+           "inputs": [{"path": k, "sha256": v} for k, v in inputs.items()], "model_file": model_file}
+    if args.json:
+        emit_json(doc)
+        return 0
+    print(f"in-flight rotor fit of {args.data[0]} ({fit.rows} airborne samples at {args.rate:g} Hz, base {args.base})")
+    print(f"  thrust lag: alpha {fit.lag.alpha_per_row:.4f} per sample, delay {fit.lag.delay_rows} samples")
+    for group in ("identified", "physical"):
+        for name, est in doc[group].items():
+            for i, e in enumerate(est if isinstance(est, list) else [est]):
+                label = f"{name}[{i + 1}]" if isinstance(est, list) else name
+                print(f"  {label:<22} {e['value']:.6g} [{e['ci95'][0]:.6g}, {e['ci95'][1]:.6g}] {e['unit']}")
+    print("  not identified: " + "; ".join(doc["not_identified"]))
+    if model_file:
+        print(f"  saved {model_file}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit, save, plot and report; returns the exit code."""
+    if args.flight:
+        return run_flight(args)
+    tables = _read(args.data, args)
+    validate = _read(args.validate, args)
+    fit = fit_rotor_stand(tables, family=args.family, method=args.method, folds=args.folds, validate=validate)
+    model_file = None
+    if args.output:
+        provenance = make_provenance(
+            inputs=[*args.data, *args.validate],
+            options={"command": "fit rotor", "family": args.family, "method": fit.method, "folds": args.folds,
+                     "validate": list(args.validate), "columns": args.columns, "force_unit": args.force_unit,
+                     "motors": args.motors},
+        )
+        model_file = str(save_model(fit.map, args.output, provenance=provenance))
+    if args.plot:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot_rotor_fit(fit, tables, args.plot)
+    doc = document(fit, tables, model_file, args.plot)
+    if args.json:
+        emit_json(doc)
+        return 0
+    print(f"rotor map: {doc['family']} ({doc['method']} method), {doc['formula']}")
+    print(f"  coefficients {dict(zip(doc['coefficients']['names'], doc['coefficients']['values'][0]))}")
+    print(f"  train RMSE {doc['train_rmse_g']:.3f} g, validation RMSE {doc['validation_rmse_g']:.3f} g "
+          f"({doc['validation']}), max {doc['residual_bound']['max_g']:.3f} g, "
+          f"per-motor bound {doc['residual_bound']['per_motor_n'] * 1000:.2f} mN")
+    print("  family           admissible  score_g  validation_rmse_g  train_rmse_g")
+    for s in doc["families"]:
+        print(f"  {s['family']:<16} {str(s['admissible']):<11} {s['score_g']:7.3f}  {s['validation_rmse_g']:17.3f}"
+              f"  {s['train_rmse_g']:12.3f}  {s['note']}")
+    for name, errs in doc["published"].items():
+        print(f"  published {name}: {errs['raw']:.3f} g raw, {errs['tare_corrected']:.3f} g tare-corrected")
+    if model_file:
+        print(f"  saved {model_file}")
+    if args.plot:
+        print(f"  plot {args.plot}")
+    return 0
