@@ -222,20 +222,27 @@ def test_fuzz_truncations_and_flips_raise_only_log_format_error(tmp_path: Path, 
     assert complete or log.issues, "damage must be reported"
 
 
-def test_real_log_fuzz_sample(shared_data: Path, tmp_path: Path) -> None:
-    """Random truncations and flips of a real log: only LogFormatError, recovered counts bounded."""
-    data = (shared_data / "flights/usd/jana02").read_bytes()
-    rng = np.random.default_rng(7)
-    full = read_log(shared_data / "flights/usd/jana02").stream("fixedFrequency").rows
-    for trial in range(40):
-        blob = bytearray(data[: rng.integers(0, len(data) + 1)])
-        for _ in range(rng.integers(0, 5)):
-            if blob:
-                blob[rng.integers(0, len(blob))] ^= int(rng.integers(1, 256))
-        path = tmp_path / f"r{trial}"
-        path.write_bytes(bytes(blob))
-        try:
-            log = usd.read(path)
-        except LogFormatError:
-            continue
-        assert log.stream("fixedFrequency").rows <= full + 1
+_REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights" / "usd" / "jana02"
+
+
+@pytest.mark.skipif(not _REAL.is_file(), reason="../shared/data is not present")
+@settings(max_examples=60, deadline=5000, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(cut=st.integers(0, 400_000), flips=st.lists(st.tuples(st.integers(0, 400_000), st.integers(1, 255)),
+                                                    max_size=5))
+def test_fuzz_real_log(tmp_path: Path, cut: int, flips: list[tuple[int, int]]) -> None:
+    """Truncations and byte flips of a real log: only LogFormatError; never more records than the original."""
+    original = _REAL.read_bytes()
+    data = bytearray(original)
+    data = data[: cut % (len(data) + 1)]
+    for pos, mask in flips:
+        if data:
+            data[pos % len(data)] ^= mask
+    path = tmp_path / "real-fuzz"
+    path.write_bytes(bytes(data))
+    try:
+        log = usd.read(path)
+    except LogFormatError:
+        return
+    assert log.stream("fixedFrequency").rows <= 3900 and log.stream("estPose").rows <= 426
+    if bytes(data) != original:
+        assert log.issues, "damage must be reported"
