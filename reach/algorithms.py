@@ -34,10 +34,14 @@ class TaylorZonotope:
       ``t = 0`` or ``t = h``: the interval set is exact at ``t_k`` (no bloating
       of the initial set, which matters when it touches a relaxation box) and
       the error is ``O(h^2 |A|^2 |x|)``, tight for the stiff loop
-      (``||A||_inf ~ 430``) because ``|A|`` enters entrywise.
+      (``||A||_inf ~ 430``) because ``|A|`` enters entrywise. A step for
+      which ``h^2 K1`` would exceed ``max_bloat`` is computed as sub-steps
+      (so a long step cannot make the result explode on a stiff system).
     """
 
-    step: float = 1e-3
+    step: float = 2e-3
+    #: largest relative bloat ``h^2 max_i sum_j (K1)_ij`` of a step; longer steps are sub-divided
+    max_bloat: float = 0.05
     chunk: int = 50
     max_generators: int = 240
     #: relative and absolute bloat of a symbolic state when it is in no earlier one
@@ -54,23 +58,30 @@ class TaylorZonotope:
 
 
 @dataclass(frozen=True)
-class BoxTemplatePWA:
-    """Box-template reachability of discrete-time PWA systems with splitting and aggregation.
+class ZonotopePWA:
+    """Zonotope reachability of discrete-time PWA systems with splitting and aggregation.
 
-    Each set is a box; in every step it is split by the regions it meets (an LP
-    per region decides emptiness), each piece mapped by its mode and bounded
-    in the box template by LPs (support functions of ``F_i (X cap R_i)``, as
-    template polyhedra in SpaceEx, Frehse et al., CAV 2011), plus the mode's
-    disturbance box. When more than ``max_sets`` pieces exist they are
-    aggregated into their interval hull (Hylaa's aggregation, Bak and Duggirala,
-    HSCC 2017).
+    A set inside one region is mapped exactly (Girard, HSCC 2005); a set that
+    meets several regions is split into one piece per region (an LP decides
+    which regions it meets), each enclosed by the set itself or, with
+    ``refine_pieces``, by a zonotope from the interval hull of its feasible
+    generator coefficients (an LP per bound, the constrained-zonotope view of
+    Scott et al., Automatica 2016); the pieces' images are aggregated into one zonotope
+    (one set per step, as Hylaa aggregates, Bak and Duggirala, HSCC 2017):
+    the mean of the active maps applied exactly, the modes' differences on
+    their pieces boxed. Zonotopes are kept below order ``max_order`` by
+    Girard's reduction. Boxes would not do: the interval hull of a rotating,
+    anisotropic set grows every step (the wrapping effect), and pairwise
+    convex-hull merging of pieces inflated the sets in our tests.
     """
 
-    max_sets: int = 8
+    max_order: float = 12.0
+    #: enclose each piece ``X cap R_i`` by LPs (tighter, ``2 m`` LPs per piece) instead of by ``X``
+    refine_pieces: bool = False
     widen: float = 2e-3
     widen_abs: float = 1e-9
     max_periods: int = 40
 
     def __post_init__(self) -> None:
-        if self.max_sets < 1:
-            raise SpecificationError(f"max_sets must be >= 1, got {self.max_sets}")
+        if self.max_order < 2:
+            raise SpecificationError("max_order must be >= 2")

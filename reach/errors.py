@@ -21,3 +21,11 @@ class EmptyInitialSetError(ReachError):
 
 class SpecificationError(ReachError, ValueError):
     """A monitor or verification option is malformed."""
+
+
+class ModelDomainError(ReachError):
+    """A reach set left the domain on which an identified model is defined.
+
+    Like :class:`RelaxationBoxError`, an error and never a verdict: outside its
+    domain box a PWA model has no mode, so nothing can be concluded.
+    """

@@ -83,8 +83,8 @@ def _range_on_rect(xL, xU, yL, yU, x0, x1, y0, y1) -> tuple[np.ndarray, np.ndarr
 
     # lower planes equal where dy x + dx y = xU yU - xL yL
     lx, ly = ridge_points(1.0, xU * yU - xL * yL)
-    # upper planes equal where -dy x + dx y = xL yU - xU yL  <=>  dy x - dx y = xU yL - xL yU
-    ux, uy = ridge_points(-1.0, xU * yL - xL * yU)
+    # upper planes equal where -dy x + dx y = xU yL - xL yU  <=>  dy x - dx y = xL yU - xU yL
+    ux, uy = ridge_points(-1.0, xL * yU - xU * yL)
     e = (slice(None),) * np.ndim(x0) + (None,)
     cand_lx = np.concatenate([corners_x, lx], axis=-1)
     cand_ly = np.concatenate([corners_y, ly], axis=-1)
@@ -126,6 +126,8 @@ class McCormickRelaxation:
         object.__setattr__(self, "box_lo", lo)
         object.__setattr__(self, "box_hi", hi)
         object.__setattr__(self, "k", int(self.k))
+        edges = tuple(np.linspace(lo[i], hi[i], int(self.k) + 1) for i in range(3))
+        object.__setattr__(self, "_edges", edges)
 
     @property
     def name(self) -> str:
@@ -133,7 +135,7 @@ class McCormickRelaxation:
 
     def edges(self, axis: int) -> np.ndarray:
         """Cell boundaries along factor ``axis`` (0: p, 1: q, 2: r)."""
-        return np.linspace(self.box_lo[axis], self.box_hi[axis], self.k + 1)
+        return self._edges[axis]
 
     def cells(self, j: int) -> list[tuple[float, float, float, float]]:
         """The cells ``(xL, xU, yL, yU)`` of product ``j``."""
@@ -152,35 +154,44 @@ class McCormickRelaxation:
         """
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        wlo, whi = np.empty(3), np.empty(3)
+        parts = []
+        owner = []
         for j, (a, b) in enumerate(self.products):
             ea, eb = self.edges(a), self.edges(b)
             ia = np.flatnonzero((ea[1:] >= lo[a]) & (ea[:-1] <= hi[a]))
             ib = np.flatnonzero((eb[1:] >= lo[b]) & (eb[:-1] <= hi[b]))
-            I, M = np.meshgrid(ia, ib, indexing="ij")
-            I, M = I.ravel(), M.ravel()
-            xL, xU, yL, yU = ea[I], ea[I + 1], eb[M], eb[M + 1]
-            x0, x1 = np.maximum(xL, lo[a]), np.minimum(xU, hi[a])
-            y0, y1 = np.maximum(yL, lo[b]), np.minimum(yU, hi[b])
-            mn, mx = _range_on_rect(xL, xU, yL, yU, x0, x1, y0, y1)
-            wlo[j], whi[j] = mn.min(), mx.max()
-        return wlo, whi
+            I = np.repeat(ia, ib.size)
+            M = np.tile(ib, ia.size)
+            parts.append(np.stack([ea[I], ea[I + 1], eb[M], eb[M + 1],
+                                   np.full(I.size, lo[a]), np.full(I.size, hi[a]),
+                                   np.full(I.size, lo[b]), np.full(I.size, hi[b])]))
+            owner.append(np.full(I.size, j))
+        P = np.concatenate(parts, axis=1)
+        xL, xU, yL, yU = P[0], P[1], P[2], P[3]
+        mn, mx = _range_on_rect(xL, xU, yL, yU, np.maximum(xL, P[4]), np.minimum(xU, P[5]),
+                                np.maximum(yL, P[6]), np.minimum(yU, P[7]))
+        who = np.concatenate(owner)
+        wlo = np.array([mn[who == j].min() for j in range(3)])
+        whi = np.array([mx[who == j].max() for j in range(3)])
+        # widen by a few ulps of the box: candidate points on the ridges are computed in floating point
+        pad = 1e-12 * (1.0 + np.abs(self.box_lo).max() + np.abs(self.box_hi).max()) ** 2
+        return wlo - pad, whi + pad
 
     def pointwise(self, pqr: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Envelope ``(L, U)`` of each coupling at points ``pqr`` (shape (..., 3)) inside the box.
 
-        On a cell boundary the tighter of the adjacent cells' envelopes is not
-        used: the cell is picked by ``searchsorted`` (both are valid there).
+        A point on a cell boundary gets the envelope of one adjacent cell
+        (both are exact there).
         """
         pqr = np.asarray(pqr, dtype=float)
         L = np.empty(pqr.shape[:-1] + (3,))
         U = np.empty_like(L)
+        width = (self.box_hi - self.box_lo) / self.k
+        cell = np.clip(((pqr - self.box_lo) // width).astype(int), 0, self.k - 1)
+        lo = self.box_lo + cell * width
+        hi = lo + width
         for j, (a, b) in enumerate(self.products):
-            ea, eb = self.edges(a), self.edges(b)
-            x, y = pqr[..., a], pqr[..., b]
-            i = np.clip(np.searchsorted(ea, x, side="right") - 1, 0, self.k - 1)
-            m = np.clip(np.searchsorted(eb, y, side="right") - 1, 0, self.k - 1)
-            L[..., j], U[..., j] = envelope(x, y, ea[i], ea[i + 1], eb[m], eb[m + 1])
+            L[..., j], U[..., j] = envelope(pqr[..., a], pqr[..., b], lo[..., a], hi[..., a], lo[..., b], hi[..., b])
         return L, U
 
     def constraints(self, j: int, cell: tuple[float, float, float, float]) -> list[tuple[float, float, float, str]]:

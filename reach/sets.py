@@ -33,7 +33,7 @@ def _vec(x: ArrayLike, what: str) -> np.ndarray:
 
 def _mat(x: ArrayLike, rows: int, what: str) -> np.ndarray:
     arr = np.array(x, dtype=float)
-    if arr.size == 0:
+    if arr.size == 0 and arr.ndim != 2:
         arr = arr.reshape(rows, 0)
     if arr.ndim != 2 or arr.shape[0] != rows:
         raise ValueError(f"{what}: expected {rows} rows, got shape {arr.shape}")

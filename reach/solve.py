@@ -1,0 +1,576 @@
+"""From a model and a specification to a verdict: flowpipes, fixpoints, witnesses.
+
+* :func:`verify_nominal` — the continuous rate loop of the nominal model with
+  its couplings relaxed by McCormick (MC1, MC4, k x k cells), the rate
+  controller designed on the model's inertias.
+* :func:`verify_pwa` — the sampled closed loop of an identified PWA model.
+
+Both run the monitor's periods (:mod:`reach.spec`): after each period ``T``
+the reach set at the guard ``t = T`` becomes a new symbolic state (its
+interval hull); when it is contained in a stored one, a fixpoint is found and
+the flowpipes computed so far bound the system for all time. When a new state
+is in no earlier one, it is widened by a relative ``widen`` before being
+stored (any superset is a sound start), which lets the iteration close
+instead of creeping towards its limit from inside.
+
+A :class:`Verdict` is ``proved`` (sound for the model named: the relaxed
+nominal loop, or the PWA model with its residual bounds), ``violated`` (a
+concrete simulated trajectory of that model breaks the specification: the
+witness) or ``unknown`` (the over-approximation touched the bad set without a
+concrete counterexample, or no fixpoint was found within the limits).
+Leaving the relaxation box or the model's domain raises an error instead.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ident.control import RateGains, design_rate
+
+from .algorithms import ZonotopePWA, TaylorZonotope
+from .automaton import check_initial_set, mccormick_automaton, pwa_automaton
+from .continuous import AffineInclusion, GridCachedBounds, flowpipe
+from .controller import PWALoop, RateLoop, pwa_loop, rate_loop
+from .discrete import reach_steps
+from .errors import RelaxationBoxError, SpecificationError
+from .relax import McCormickRelaxation, parse_relax
+from .sets import Box, contains, interval_hull
+from .spec import BoundedMonitor, TargetMonitor, parse_intervals, parse_monitor
+
+
+@dataclass
+class Flowpipe:
+    """Interval hulls of the reach set, one row per time interval ``[t_lo, t_hi]``.
+
+    ``period`` gives, per row, the index of the monitor period it belongs to.
+    """
+
+    names: tuple[str, ...]
+    t_lo: np.ndarray
+    t_hi: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    period: np.ndarray
+
+    def bounds(self, rows: np.ndarray | slice = slice(None)) -> dict[str, list[float]]:
+        """``{var: [lo, hi]}`` over the rows given (default all)."""
+        lo, hi = self.lo[rows], self.hi[rows]
+        return {n: [float(lo[:, i].min()), float(hi[:, i].max())] for i, n in enumerate(self.names)}
+
+    def to_frame(self):
+        """The flowpipe as a pandas DataFrame (columns ``t_lo, t_hi, <var>_lo, <var>_hi``)."""
+        import pandas as pd
+
+        cols: dict[str, np.ndarray] = {"t_lo": self.t_lo, "t_hi": self.t_hi}
+        for i, n in enumerate(self.names):
+            cols[f"{n}_lo"] = self.lo[:, i]
+            cols[f"{n}_hi"] = self.hi[:, i]
+        return pd.DataFrame(cols)
+
+    def write_csv(self, path) -> None:
+        """Write the CSV of :meth:`to_frame` (full float precision)."""
+        header = ["t_lo", "t_hi"] + [f"{n}_{s}" for n in self.names for s in ("lo", "hi")]
+        data = np.empty((self.t_lo.size, 2 + 2 * len(self.names)))
+        data[:, 0], data[:, 1] = self.t_lo, self.t_hi
+        data[:, 2::2], data[:, 3::2] = self.lo, self.hi
+        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.17g")
+
+    def contains_samples(self, t: np.ndarray, X: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """For sample times ``t`` (K,) and states ``X`` (K, N, n): mask (K, N) of samples inside their row."""
+        rows = np.searchsorted(self.t_hi, t - 1e-12, side="left").clip(0, self.t_hi.size - 1)
+        lo, hi = self.lo[rows][:, None, :], self.hi[rows][:, None, :]
+        return np.all((X >= lo - tol) & (X <= hi + tol), axis=-1)
+
+
+@dataclass
+class Verdict:
+    """The outcome of a verification (see the module docstring)."""
+
+    verdict: str
+    reason: str
+    time_s: float
+    symbolic_states: int
+    fixpoint_index: int | None
+    bounds: dict[str, list[float]]
+    bounds_last_period: dict[str, list[float]]
+    witness: dict[str, Any] | None
+    flowpipe: Flowpipe
+    details: dict[str, Any] = field(default_factory=dict)
+    #: the automaton analysed and its initial box (not part of the JSON)
+    automaton: Any = None
+    initial: Box | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON document of ``quadid verify --json``."""
+        out = {
+            "verdict": self.verdict,
+            "reason": self.reason,
+            "time_s": self.time_s,
+            "symbolic_states": self.symbolic_states,
+            "fixpoint_index": self.fixpoint_index,
+            "bounds": self.bounds,
+            "witness": self.witness,
+            "bounds_last_period": self.bounds_last_period,
+        }
+        out.update(self.details)
+        return out
+
+
+def _widen(S: Box, rel: float, absolute: float) -> Box:
+    r = S.radius * (1.0 + rel) + absolute
+    return Box(S.center - r, S.center + r)
+
+
+@dataclass
+class _Run:
+    segments: list = field(default_factory=list)
+    states: list = field(default_factory=list)
+    fixpoint: tuple[int, int] | None = None
+    violation: tuple[float, float, str] | None = None
+    periods: int = 0
+
+
+def _periodic(step: Callable[[Box, int, int], tuple[tuple, Box]], X0: Box, monitor, steps_per_period: int,
+              horizon_steps: int | None, max_periods: int, widen: float, widen_abs: float, names,
+              known: Box | None = None) -> _Run:
+    """Run the monitor's periods; ``known`` bounds every reachable state (a widened state is clipped to it)."""
+    run = _Run(states=[X0])
+    done_steps = 0
+    j = 0
+    while True:
+        if horizon_steps is not None:
+            if done_steps >= horizon_steps:
+                break
+            n = min(steps_per_period, horizon_steps - done_steps)
+        else:
+            if j >= max_periods:
+                break
+            n = steps_per_period
+        seg, end = step(run.states[-1], j, n)
+        run.segments.append(seg)
+        run.periods = j + 1
+        done_steps += n
+        t_lo, t_hi, lo, hi = seg
+        bad = monitor.violation(names, t_lo, t_hi, lo, hi)
+        if bad is not None:
+            row, var = bad
+            run.violation = (float(t_lo[row]), float(t_hi[row]), var)
+            break
+        if n < steps_per_period:
+            break
+        for i in range(monitor.first_fixpoint_state, len(run.states)):
+            if contains(run.states[i], end)[0]:
+                run.fixpoint = (len(run.states), i)
+                break
+        if run.fixpoint is not None:
+            run.states.append(end)
+            break
+        if j >= 1:
+            end = _widen(end, widen, widen_abs)
+            if known is not None:
+                end = Box(np.maximum(end.lo, known.lo), np.minimum(end.hi, known.hi))
+        run.states.append(end)
+        j += 1
+    return run
+
+
+def _flowpipe_of(run: _Run, names) -> Flowpipe:
+    t_lo = np.concatenate([s[0] for s in run.segments])
+    t_hi = np.concatenate([s[1] for s in run.segments])
+    lo = np.vstack([s[2] for s in run.segments])
+    hi = np.vstack([s[3] for s in run.segments])
+    period = np.concatenate([np.full(s[0].size, j) for j, s in enumerate(run.segments)])
+    return Flowpipe(tuple(names), t_lo, t_hi, lo, hi, period)
+
+
+def _verdict(run: _Run, names, t_start: float, witness_fn, details: dict, monitor) -> Verdict:
+    fp = _flowpipe_of(run, names)
+    last = fp.period == fp.period.max()
+    witness = None
+    if run.violation is not None:
+        t0, t1, var = run.violation
+        witness = witness_fn(t1 + monitor.period)
+        if witness is not None:
+            verdict = "violated"
+            reason = (f"a simulated trajectory of the model ({witness['model']}) is outside the target "
+                      f"{monitor.name} at t = {witness['t']:.6g} s, after T = {monitor.period:g} s")
+        else:
+            verdict = "unknown"
+            reason = (f"the over-approximation leaves the target in [{t0:.6g}, {t1:.6g}] s ({var}); "
+                      "no simulated trajectory does, so this may be over-approximation error")
+    elif run.fixpoint is not None:
+        new, old = run.fixpoint
+        verdict = "proved"
+        reason = (f"fixpoint: symbolic state {new} (at t = {new * monitor.period:g} s) is contained in "
+                  f"symbolic state {old}; the reach sets bound the model for all time"
+                  + ("" if isinstance(monitor, BoundedMonitor) else ", and stay in the target after T"))
+    else:
+        verdict = "unknown"
+        reason = (f"no fixpoint by containment within {run.periods} periods of {monitor.period:g} s; "
+                  f"the bounds hold on [0, {fp.t_hi[-1]:.6g}] s only")
+    details = dict(details)
+    details["fixpoint_contained_in"] = None if run.fixpoint is None else run.fixpoint[1]
+    details["periods"] = run.periods
+    return Verdict(
+        verdict=verdict,
+        reason=reason,
+        time_s=time.perf_counter() - t_start,
+        symbolic_states=len(run.states),
+        fixpoint_index=None if run.fixpoint is None else run.fixpoint[0],
+        bounds=fp.bounds(),
+        bounds_last_period=fp.bounds(last),
+        witness=witness,
+        flowpipe=fp,
+        details=details,
+    )
+
+
+def initial_box(names, x0: Box | Mapping[str, tuple[float, float]] | str | None,
+                default: Mapping[str, tuple[float, float]]) -> Box:
+    """The initial box over ``names`` from a Box, a ``{name: (lo, hi)}`` map or ``"p=a:b,..."``.
+
+    Variables not given take their ``default`` interval, else ``[0, 0]``.
+    """
+    if isinstance(x0, Box):
+        if x0.dim != len(names):
+            raise SpecificationError(f"initial box has {x0.dim} entries, the state has {len(names)}")
+        return x0
+    spec = dict(default) if x0 is None else (parse_intervals(x0, "--x0") if isinstance(x0, str) else dict(x0))
+    unknown = set(spec) - set(names)
+    if unknown:
+        raise SpecificationError(f"--x0: unknown variable(s) {sorted(unknown)}; states are {', '.join(names)}")
+    base = dict(default) if x0 is not None else {}
+    base.update(spec)
+    lo = np.array([base.get(n, (0.0, 0.0))[0] for n in names], dtype=float)
+    hi = np.array([base.get(n, (0.0, 0.0))[1] for n in names], dtype=float)
+    return Box(lo, hi)
+
+
+def _monitor(monitor, period):
+    if isinstance(monitor, (BoundedMonitor, TargetMonitor)):
+        return monitor
+    return parse_monitor(monitor, period)
+
+
+# ----------------------------------------------------------------------------- nominal model
+
+
+def simulate_rate_loop(loop: RateLoop, X0: np.ndarray, duration: float, dt: float = 5e-4,
+                       relax: McCormickRelaxation | None = None, every: int = 2):
+    """RK4 trajectories of the rate loop from the rows of ``X0``; samples every ``every`` steps.
+
+    With ``relax=None`` the true nonlinear couplings are used; otherwise the
+    relaxed model with the adversarial admissible coupling ``B_j = U_j`` or
+    ``L_j``, whichever pushes axis ``j`` away from zero. Trajectories of the
+    relaxed model are only defined while inside the relaxation box; samples
+    after leaving it are NaN.
+    """
+    X = np.array(X0, dtype=float)
+    n_steps = int(round(duration / dt))
+
+    def f(Y):
+        if relax is None:
+            return loop.rhs(Y)
+        L, U = relax.pointwise(np.clip(Y[:, :3], relax.box_lo, relax.box_hi))
+        push = loop.coupling * Y[:, :3] > 0
+        return loop.rhs(Y, np.where(push, U, L))
+
+    ts, xs = [0.0], [X.copy()]
+    alive = np.ones(X.shape[0], dtype=bool)
+    for k in range(1, n_steps + 1):
+        k1 = f(X)
+        k2 = f(X + 0.5 * dt * k1)
+        k3 = f(X + 0.5 * dt * k2)
+        k4 = f(X + dt * k3)
+        X = X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if relax is not None:
+            alive &= np.all((X[:, :3] >= relax.box_lo) & (X[:, :3] <= relax.box_hi), axis=1)
+        if k % every == 0:
+            snap = X.copy()
+            snap[~alive] = np.nan
+            ts.append(k * dt)
+            xs.append(snap)
+    return np.array(ts), np.stack(xs)
+
+
+def _candidate_points(X0: Box, n_random: int = 200, seed: int = 0) -> np.ndarray:
+    free = np.flatnonzero(X0.hi > X0.lo)
+    pts = [X0.center]
+    if free.size <= 6:
+        for bits in range(2 ** free.size):
+            x = X0.center.copy()
+            for m, i in enumerate(free):
+                x[i] = X0.hi[i] if (bits >> m) & 1 else X0.lo[i]
+            pts.append(x)
+    rng = np.random.default_rng(seed)
+    pts.extend(X0.lo + rng.random((n_random, X0.dim)) * (X0.hi - X0.lo))
+    return np.array(pts)
+
+
+def verify_nominal(
+    params,
+    relax: str | McCormickRelaxation = "mc1",
+    x0: Box | Mapping[str, tuple[float, float]] | str | None = None,
+    monitor="bounded",
+    period: float = 1.0,
+    horizon: float | None = None,
+    *,
+    gains: RateGains | None = None,
+    algorithm: TaylorZonotope | None = None,
+    box: Mapping[str, tuple[float, float]] | None = None,
+) -> Verdict:
+    """Verify the nominal rate loop with McCormick-relaxed couplings.
+
+    Parameters
+    ----------
+    params
+        A :class:`ident.quadrotor.QuadrotorParams` (or anything with ``J``), or the inertias.
+    relax
+        ``"mc1"``, ``"mc4"``, ``"cells:K"`` or a :class:`McCormickRelaxation`.
+    x0
+        Initial set over ``p, q, r, p_I, q_I, r_I`` (default ``p, q, r`` in
+        ``[-1, 1]``, integral states 0); variables not given are 0.
+    monitor
+        ``"bounded"``, ``"target:p=-0.3:0.3"`` or a monitor object.
+    period, horizon
+        The monitor's period ``T`` [s]; an optional finite horizon [s] (default:
+        run until a fixpoint, at most ``algorithm.max_periods`` periods).
+    gains
+        Controller gains (default: :func:`ident.control.design_rate` on ``J``).
+    box
+        Relaxation validity box ``{p: (lo, hi), ...}`` (default ``[-1, 1]^3``).
+
+    Raises
+    ------
+    RelaxationBoxError
+        If the initial set or a reach set leaves the relaxation box.
+    EmptyInitialSetError
+        If the initial set meets no mode's invariant.
+    """
+    t_start = time.perf_counter()
+    J = np.asarray(getattr(params, "J", params), dtype=float).reshape(3)
+    alg = algorithm or TaylorZonotope()
+    K = design_rate(J) if gains is None else gains
+    loop = rate_loop(J, K)
+    b = {"p": (-1.0, 1.0), "q": (-1.0, 1.0), "r": (-1.0, 1.0)}
+    b.update(box or {})
+    blo = np.array([b[v][0] for v in ("p", "q", "r")])
+    bhi = np.array([b[v][1] for v in ("p", "q", "r")])
+    rel = relax if isinstance(relax, McCormickRelaxation) else parse_relax(relax, blo, bhi)
+    mon = _monitor(monitor, period)
+    X0 = initial_box(loop.names, x0, {"p": (-1.0, 1.0), "q": (-1.0, 1.0), "r": (-1.0, 1.0)})
+    if np.any(X0.lo > X0.hi):
+        raise SpecificationError("the initial set is empty (lo > hi)")
+    automaton = mccormick_automaton(loop, rel)
+    admitted = check_initial_set(automaton, X0)
+    if np.any(X0.lo[:3] < rel.box_lo) or np.any(X0.hi[:3] > rel.box_hi):
+        raise RelaxationBoxError(
+            f"the initial set {X0.lo[:3].tolist()} .. {X0.hi[:3].tolist()} of (p, q, r) is not inside the "
+            f"relaxation box {rel.box_lo.tolist()} .. {rel.box_hi.tolist()}"
+        )
+    system = AffineInclusion(
+        loop.A, loop.E, np.zeros(6), loop.names,
+        input_bounds=GridCachedBounds(rel.input_bounds, rel.box_lo, rel.box_hi),
+        watch=(0, 1, 2), valid_lo=rel.box_lo, valid_hi=rel.box_hi,
+    )
+    n_period = int(round(mon.period / alg.step))
+    if abs(n_period * alg.step - mon.period) > 1e-9 * max(1.0, mon.period) or n_period < 1:
+        raise SpecificationError(f"the period {mon.period} s is not a multiple of the step {alg.step} s")
+    horizon_steps = None if horizon is None else int(np.ceil(horizon / alg.step - 1e-9))
+
+    def step(S: Box, j: int, n: int):
+        seg, end = flowpipe(system, S.to_zonotope(), j * mon.period, n, alg)
+        return (seg.t_lo, seg.t_hi, seg.lo, seg.hi), interval_hull(end)
+
+    run = _periodic(step, X0, mon, n_period, horizon_steps, alg.max_periods, alg.widen, alg.widen_abs, loop.names)
+
+    def witness(t_max: float):
+        if not isinstance(mon, TargetMonitor):
+            return None
+        pts = _candidate_points(X0)
+        for model_name, r in (("nonlinear", None), ("relaxed, adversarial admissible B", rel)):
+            ts, xs = simulate_rate_loop(loop, pts, t_max, relax=r)
+            bad = mon.point_violation(loop.names, ts, np.nan_to_num(xs, nan=0.0)) & ~np.isnan(xs).any(-1)
+            if bad.any():
+                k, i = np.argwhere(bad)[0]
+                return {"t": float(ts[k]), "state": dict(zip(loop.names, xs[k, i].tolist())),
+                        "initial_state": dict(zip(loop.names, pts[i].tolist())), "model": model_name}
+        return None
+
+    details = {
+        "model": {"J": J.tolist(), "K_I": np.asarray(K.K_I).tolist(), "K_f": np.asarray(K.K_f).tolist(),
+                  "poles": [[p.real, p.imag] for p in K.poles]},
+        "relax": rel.name,
+        "relax_box": {v: [float(rel.box_lo[i]), float(rel.box_hi[i])] for i, v in enumerate(("p", "q", "r"))},
+        "monitor": mon.name,
+        "period": mon.period,
+        "initial_set": {v: [float(X0.lo[i]), float(X0.hi[i])] for i, v in enumerate(loop.names)},
+        "initial_modes": len(admitted),
+        "algorithm": {"name": "TaylorZonotope", "step": alg.step, "chunk": alg.chunk, "widen": alg.widen},
+    }
+    verdict = _verdict(run, loop.names, t_start, witness, details, mon)
+    verdict.automaton, verdict.initial = automaton, X0
+    return verdict
+
+
+# ----------------------------------------------------------------------------- PWA model
+
+
+def _mode_index(loop: PWALoop, Z: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    idx = np.full(Z.shape[0], -1)
+    for i, m in enumerate(loop.modes):
+        inside = np.all(Z @ m.H.T <= m.h + tol, axis=1) & (idx < 0)
+        idx[inside] = i
+    return idx
+
+
+def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.random.Generator | None = None,
+                      disturbance: str = "random") -> np.ndarray:
+    """Trajectories (``n_steps + 1``, N, n) of the sampled PWA loop from the rows of ``Z0``.
+
+    ``disturbance``: ``"zero"``, ``"random"`` (uniform in each mode's residual
+    box and the exogenous box, new each step) or ``"extreme"`` (random corners).
+    States whose regressors leave the domain become NaN.
+    """
+    rng = rng or np.random.default_rng(0)
+    Z = np.array(Z0, dtype=float)
+    out = [Z.copy()]
+    n_out = loop.n_out
+    for _ in range(n_steps):
+        phi = Z @ loop.phi_map.T + loop.phi_offset
+        inside = np.all((phi >= loop.domain_lo - 1e-9) & (phi <= loop.domain_hi + 1e-9), axis=1)
+        idx = _mode_index(loop, np.nan_to_num(Z))
+        ok = inside & (idx >= 0) & ~np.isnan(Z).any(axis=1)
+        idx = np.where(ok, idx, 0)
+        lo = np.stack([loop.modes[i].noise_lo for i in idx])
+        hi = np.stack([loop.modes[i].noise_hi for i in idx])
+        if disturbance == "zero":
+            u = np.full(lo.shape, 0.5)
+        elif disturbance == "extreme":
+            u = rng.integers(0, 2, lo.shape).astype(float)
+        else:
+            u = rng.random(lo.shape)
+        noise = lo + u * (hi - lo)
+        nxt = np.empty_like(Z)
+        for i, m in enumerate(loop.modes):
+            sel = idx == i
+            nxt[sel] = Z[sel] @ m.F.T + m.g
+        nxt[:, :n_out] += noise[:, :n_out]
+        nxt[:, 2 * n_out:] = noise[:, 2 * n_out:]
+        nxt[~ok] = np.nan
+        Z = nxt
+        out.append(Z.copy())
+    return np.stack(out)
+
+
+def verify_pwa(
+    model,
+    gains: RateGains,
+    x0: Box | Mapping[str, tuple[float, float]] | str | None = None,
+    monitor="bounded",
+    period: float = 1.0,
+    horizon: float | None = None,
+    *,
+    exog: Mapping[str, tuple[float, float]] | None = None,
+    algorithm: ZonotopePWA | None = None,
+    controller_name: str = "",
+) -> Verdict:
+    """Verify the sampled closed loop of an identified PWA model (see :func:`reach.controller.pwa_loop`).
+
+    Parameters
+    ----------
+    model
+        An :class:`ident.pwa.PWAModel`.
+    gains
+        The rate controller's gains (e.g. ``design_rate(params.J)``).
+    x0
+        Initial set over the loop's states (outputs, integral states,
+        exogenous); default: the outputs over the model's domain box ranges
+        intersected with ``[-1, 1]``, integral states 0, exogenous over their bounds.
+    exog
+        Bounds of the exogenous regressors (default: the model's domain box).
+
+    Raises
+    ------
+    ModelDomainError
+        If a reach set's regressors leave the model's domain box.
+    """
+    t_start = time.perf_counter()
+    alg = algorithm or ZonotopePWA()
+    names_ex = [r for r in model.regressors if r not in model.outputs and not r.startswith("tau_")]
+    elo = ehi = None
+    if exog:
+        unknown = set(exog) - set(names_ex)
+        if unknown:
+            raise SpecificationError(f"exogenous bounds for unknown regressor(s) {sorted(unknown)}")
+        dlo = dict(zip(model.regressors, np.asarray(model.domain_lo, float)))
+        dhi = dict(zip(model.regressors, np.asarray(model.domain_hi, float)))
+        elo = [exog.get(r, (dlo[r], dhi[r]))[0] for r in names_ex]
+        ehi = [exog.get(r, (dlo[r], dhi[r]))[1] for r in names_ex]
+    loop = pwa_loop(model, gains, elo, ehi)
+    mon = _monitor(monitor, period)
+    default = {}
+    for i, o in enumerate(loop.names[: loop.n_out]):
+        j = list(model.regressors).index(o) if o in model.regressors else None
+        lo, hi = (-1.0, 1.0) if j is None else (max(-1.0, model.domain_lo[j]), min(1.0, model.domain_hi[j]))
+        default[o] = (lo, hi)
+    for i, e in enumerate(loop.names[2 * loop.n_out:]):
+        default[e] = (float(loop.exog_lo[i]), float(loop.exog_hi[i]))
+    X0 = initial_box(loop.names, x0, default)
+    automaton = pwa_automaton(loop)
+    admitted = check_initial_set(automaton, X0)
+    n_period = int(round(mon.period / loop.dt))
+    if n_period < 1 or abs(n_period * loop.dt - mon.period) > 1e-9 * max(1.0, mon.period):
+        raise SpecificationError(f"the period {mon.period} s is not a multiple of the model's dt {loop.dt} s")
+    horizon_steps = None if horizon is None else int(np.ceil(horizon / loop.dt - 1e-9))
+    pieces: list[int] = []
+
+    def step(S: Box, j: int, n: int):
+        t, lo, hi, end, met = reach_steps(loop, S, j * n_period, n, alg)
+        pieces.extend(met)
+        first = 0 if j == 0 else 1
+        return (t[first:], t[first:], lo[first:], hi[first:]), interval_hull(end)
+
+    n_ex = len(loop.names) - 2 * loop.n_out
+    known = Box(np.concatenate([np.full(2 * loop.n_out, -np.inf), loop.exog_lo]),
+                np.concatenate([np.full(2 * loop.n_out, np.inf), loop.exog_hi])) if n_ex else None
+    run = _periodic(step, X0, mon, n_period, horizon_steps, alg.max_periods, alg.widen, alg.widen_abs, loop.names,
+                    known)
+
+    def witness(t_max: float):
+        if not isinstance(mon, TargetMonitor):
+            return None
+        pts = _candidate_points(X0)
+        n = int(np.ceil(t_max / loop.dt))
+        rng = np.random.default_rng(1)
+        for dist in ("zero", "extreme", "random"):
+            xs = simulate_pwa_loop(loop, pts, n, rng, dist)
+            ts = np.arange(n + 1) * loop.dt
+            bad = mon.point_violation(loop.names, ts, np.nan_to_num(xs, nan=0.0)) & ~np.isnan(xs).any(-1)
+            if bad.any():
+                k, i = np.argwhere(bad)[0]
+                return {"t": float(ts[k]), "state": dict(zip(loop.names, xs[k, i].tolist())),
+                        "initial_state": dict(zip(loop.names, pts[i].tolist())),
+                        "model": f"pwa, {dist} disturbance"}
+        return None
+
+    details = {
+        "model": {"type": "pwa", "modes": len(model.modes), "dt": loop.dt, "regressors": list(model.regressors),
+                  "outputs": list(model.outputs), "controller": controller_name,
+                  "K_I": np.asarray(gains.K_I).tolist(), "K_f": np.asarray(gains.K_f).tolist()},
+        "relax": None,
+        "monitor": mon.name,
+        "period": mon.period,
+        "initial_set": {v: [float(X0.lo[i]), float(X0.hi[i])] for i, v in enumerate(loop.names)},
+        "initial_modes": len(admitted),
+        "algorithm": {"name": "ZonotopePWA", "max_order": alg.max_order, "widen": alg.widen,
+                      "max_modes_met_per_step": max(pieces) if pieces else 0},
+    }
+    verdict = _verdict(run, loop.names, t_start, witness, details, mon)
+    verdict.automaton, verdict.initial = automaton, X0
+    return verdict
