@@ -105,6 +105,13 @@ class PWAMode:
                 raise ValueError(f"{name} has shape {value.shape}, expected ({n_out},)")
 
     @property
+    def residual_bound(self) -> np.ndarray:
+        """``(n_out,)`` largest residual seen on training or validation data (the disturbance bound to use)."""
+        if self.validation_residual_max is None:
+            return self.residual_max
+        return np.maximum(self.residual_max, self.validation_residual_max)
+
+    @property
     def A(self) -> np.ndarray:
         """``(n_out, n_reg)`` linear part: ``y = A phi + c``."""
         return self.theta[:-1].T
@@ -324,7 +331,9 @@ class PWAModel:
         if R.ndim == 2:
             R = R[None]
         if R.shape[0] != P0.shape[0] or R.shape[2] != P0.shape[1] or P0.shape[1] != len(self.regressors):
-            raise IdentError(f"simulate: phi0 {P0.shape} and rows {R.shape} do not match {len(self.regressors)} regressors")
+            raise IdentError(
+                f"simulate: phi0 {P0.shape} and rows {R.shape} do not match {len(self.regressors)} regressors"
+            )
         B, steps = P0.shape[0], R.shape[1] + 1
         plan = self._feedback_plan()
         Y = np.empty((B, steps, len(self.outputs)))

@@ -8,10 +8,20 @@
    on at most ``max_cluster_samples`` samples (drawn at random; local sets are
    built among them, which keeps the local sets' spread, and so the balance of
    the features, independent of N);
-3. region estimation by a multicategory linear SVM (:mod:`ident.pwa_regions`)
-   and ``refine`` passes over all samples: least squares per region,
-   reattribution of the samples whose ``c``-neighbourhood holds several modes to
-   the best-predicting of them, new classifier;
+3. region estimation by a multicategory linear classifier (:mod:`ident.pwa_regions`,
+   one LP) and up to ``refine`` passes over all samples, until at most one
+   sample in 10,000 changes region: per region, least squares trimmed of the samples beyond 4
+   robust deviations (a few samples on the wrong side of a boundary carry the
+   jump between two maps as residual and would pull a plain fit); every sample
+   that a mode near it (present in its ``c``-neighbourhood, or whose region is
+   within twice its neighbourhood radius) predicts decisively better (by 9 in
+   normalised squared error, i.e. 3 noise deviations) is moved to that mode;
+   then a new classifier, cost-sensitive: putting a sample in a mode that
+   predicts it about as well costs nearly nothing, so where two maps cross
+   the boundary is free to go where the rest of the data puts it. This is
+   the refinement that turns the clustering's labels, right in the bulk but
+   blurred along the boundaries (mixed local sets), into regions whose
+   training misclassification is near zero;
 4. the polyhedral partition of the domain box from the classifier's argmax,
    regions without interior dropped, and final least squares per region;
 5. parameter sharing: pairs of regions whose joint least-squares fit is not
@@ -20,12 +30,15 @@
    convex, so not one cluster) is represented: two regions, one ``theta``;
 6. per-mode residual bounds (max and RMS) on the training and validation data.
 
-Number of modes (``n_modes="auto"``): for ``K = 1 .. max_modes`` the procedure
-is cross-validated (3 folds; one 30 % hold-out above 5,000 samples) and
-``K`` is the smallest number of regions whose validation error is within
-``auto_tolerance`` (default 5 %) of the best. The tolerance is the complexity
-penalty: one more region must buy a clear reduction of the out-of-sample
-error, not noise-level changes, which a plain minimum would follow.
+Number of modes (``n_modes="auto"``): for ``K = 1 .. max_modes`` the model is
+fitted and scored by Schwarz's Bayesian information criterion (:func:`bic`),
+``N log(SSE / N) + k log N`` per output, ``k`` counting the distinct affine maps
+and the region boundaries. The ``log N`` penalty makes the choice consistent:
+an extra region must reduce the residual by more than chance would. Held-out
+errors were tried first and rejected: on discontinuous PWA maps they are
+dominated by the few validation samples that fall in the gap between two
+classes' training samples (an error the size of the jump whatever ``K``),
+which made the choice erratic.
 """
 
 from __future__ import annotations
@@ -36,6 +49,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
+from scipy.spatial import cKDTree
 from scipy.stats import f as f_dist
 
 from . import pwa_cluster as cl
@@ -59,8 +73,8 @@ class PWAFit:
         Number of regions chosen (``model.n_modes``).
     n_parameter_sets
         Number of distinct affine maps after parameter sharing.
-    cv_error
-        For ``n_modes="auto"``: ``{K: normalised validation MSE}``; else empty.
+    criterion
+        For ``n_modes="auto"``: ``{K: BIC}`` of every ``K`` tried; else empty.
     train_fit_pct, validation_fit_pct
         One-step FIT % per output (validation: ``None`` without validation data).
     fit_time_s
@@ -71,7 +85,7 @@ class PWAFit:
     labels: np.ndarray
     n_modes: int
     n_parameter_sets: int
-    cv_error: dict[int, float] = field(default_factory=dict)
+    criterion: dict[int, float] = field(default_factory=dict)
     train_fit_pct: np.ndarray | None = None
     validation_fit_pct: np.ndarray | None = None
     fit_time_s: float = 0.0
@@ -99,13 +113,15 @@ def _check(X: ArrayLike, Y: ArrayLike, what: str) -> tuple[np.ndarray, np.ndarra
 
 @dataclass(frozen=True)
 class _Partition:
-    """Scores and scaling of a partition, before building the model."""
+    """Affine scores ``Xs @ W.T + b`` (scaled regressors) whose argmax is the partition."""
 
     W: np.ndarray
     b: np.ndarray
 
 
-def _cluster_labels(Xs, Y, K, c, n_init, max_cluster_samples, rng) -> tuple[np.ndarray, np.ndarray]:
+def _cluster_labels(
+    Xs: np.ndarray, Y: np.ndarray, K: int, c: int, n_init: int, max_cluster_samples: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """Steps 1-6 of the clustering procedure on a subset; returns (subset, labels)."""
     N = Xs.shape[0]
     sub = np.sort(rng.choice(N, size=max_cluster_samples, replace=False)) if N > max_cluster_samples else np.arange(N)
@@ -129,17 +145,18 @@ def _relabel(labels: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 def decisive_relabel(
-    Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, thetas: np.ndarray, gap: float
+    Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, thetas: np.ndarray, gap: float, allowed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Move samples to the mode that predicts them decisively better; cost the rest.
 
     The error of mode ``j`` on sample ``k`` is ``e_kj = sum_o r_kjo^2 / sigma_o^2``,
     ``sigma_o`` a robust noise scale (median of the best-mode squared residuals
     over the median of chi-square(1)). A sample leaves its current mode for
-    the best one when ``e_k,current - e_k,best >= gap``; samples that two modes
-    predict about equally well (where the modes' maps cross) keep the label of
-    their region, so coincidentally good predictions of a far-away mode do
-    not scatter labels.
+    the best one when ``e_k,current - e_k,best >= gap``, the best taken among
+    the modes ``allowed[k]`` (those near the sample, so boundaries move
+    locally, and a far-away mode that happens to predict a noisy sample well
+    cannot claim it); samples that two modes predict about equally well
+    (where the modes' maps cross) keep the label of their region.
 
     Returns
     -------
@@ -152,36 +169,76 @@ def decisive_relabel(
     floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny)
     sigma2 = np.maximum(np.median(np.min(r2, axis=1), axis=0) / 0.4549, floor)
     e = np.sum(r2 / sigma2, axis=2)
-    best = np.argmin(e, axis=1)
+    best = np.argmin(np.where(allowed, e, np.inf), axis=1)
     rows = np.arange(e.shape[0])
     new = np.where(e[rows, labels] - e[rows, best] >= gap, best, labels)
     costs = np.clip(e - e[rows, new][:, None], 0.0, gap) / gap
     return new, costs
 
 
-def _fit_fixed(Xs, Y, K, *, c, n_init, refine, max_cluster_samples, rng, gap=9.0) -> tuple[_Partition, np.ndarray]:
+def _near_modes(Xs: np.ndarray, labels: np.ndarray, W: np.ndarray, b: np.ndarray, nb: np.ndarray,
+                radius: np.ndarray) -> np.ndarray:
+    """``(N, K)``: modes present in each sample's neighbourhood or whose region is within ``radius``."""
+    K = W.shape[0]
+    scores = Xs @ W.T + b
+    own = scores[np.arange(Xs.shape[0]), labels]
+    norm = np.linalg.norm(W[labels][:, None, :] - W[None, :, :], axis=2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dist = np.where(norm > 0, (own[:, None] - scores) / norm, np.inf)
+    near = labels[nb]
+    present = np.stack([np.any(near == i, axis=1) for i in range(K)], axis=1)
+    return present | (dist <= radius[:, None])
+
+
+def _regions(Xs: np.ndarray, W: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Argmax labels of the scores, with the scores of classes no sample falls in dropped."""
+    region = np.argmax(Xs @ W.T + b, axis=1)
+    used, region = np.unique(region, return_inverse=True)
+    return W[used], b[used], region.astype(np.int64)
+
+
+def _fit_fixed(
+    Xs: np.ndarray,
+    Y: np.ndarray,
+    K: int,
+    *,
+    c: int,
+    n_init: int,
+    refine: int,
+    max_cluster_samples: int,
+    rng: np.random.Generator,
+    gap: float = 9.0,
+) -> tuple[_Partition, np.ndarray]:
     """Clustering + classifier + refinement for a fixed K; returns scaled-space scores and labels."""
     sub, sub_labels = _cluster_labels(Xs, Y, K, c, n_init, max_cluster_samples, rng)
     sub_labels, K = _relabel(sub_labels)
-    W, b = fit_scores(Xs[sub], sub_labels, K, rng=rng)
-    labels = np.argmax(Xs @ W.T + b, axis=1)
+    W, b, labels = _regions(Xs, *fit_scores(Xs[sub], sub_labels, K, rng=rng))
     Xa = cl.augment(Xs)
+    dist, wide = cKDTree(Xs).query(Xs, k=min(2 * c, Xs.shape[0]))
+    wide = np.asarray(wide).reshape(Xs.shape[0], -1)
+    nb = wide[:, :c]
+    radius = 2.0 * np.asarray(dist).reshape(Xs.shape[0], -1)[:, min(c, wide.shape[1]) - 1]
     for _ in range(refine):
-        labels, K = _relabel(labels)
+        K = W.shape[0]
         if K == 1:
             break
         thetas = cl.mode_parameters(Xa, Y, labels, K, trim=4.0)
-        new, costs = decisive_relabel(Xa, Y, labels, thetas, gap)
+        new, costs = decisive_relabel(Xa, Y, labels, thetas, gap, _near_modes(Xs, labels, W, b, nb, radius))
         if np.unique(new).size < K:
             break
-        W, b = fit_scores(Xs, new, K, costs=costs, rng=rng)
-        region = np.argmax(Xs @ W.T + b, axis=1)
-        if np.array_equal(region, labels):
-            break
+        near = new[nb]
+        boundary = np.any(near != near[:, :1], axis=1)
+        # A label none of the 2c nearest samples shares cannot make a region (a
+        # noise outlier claimed by a crossing map): it does not constrain the
+        # classifier. (2c, not c: in sparse data a sample at the end of its
+        # region can have all its c nearest neighbours on the other side.)
+        isolated = ~np.any(new[wide[:, 1:]] == new[:, None], axis=1)
+        costs[isolated] = 0.0
+        W, b, region = _regions(Xs, *fit_scores(Xs, new, K, costs=costs, boundary=boundary, rng=rng))
+        changed = np.count_nonzero(region != labels)
         labels = region
-    labels, K = _relabel(labels)
-    if K != W.shape[0]:
-        W, b = fit_scores(Xs, labels, K, rng=rng)
+        if changed <= 1e-4 * labels.size:  # converged (at most 1 in 10,000 samples moved)
+            break
     return _Partition(W=W, b=b), labels
 
 
@@ -223,8 +280,20 @@ def _share_parameters(Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, K: int,
 
 
 def _build_model(
-    X, Y, part, mean, scale, *, regressors, outputs, dt, merge_alpha, X_val, Y_val
+    X: np.ndarray,
+    Y: np.ndarray,
+    part: _Partition,
+    mean: np.ndarray,
+    scale: np.ndarray,
+    *,
+    regressors: tuple[str, ...],
+    outputs: tuple[str, ...],
+    dt: float,
+    merge_alpha: float,
+    X_val: np.ndarray | None,
+    Y_val: np.ndarray | None,
 ) -> tuple[PWAModel, np.ndarray]:
+    """Polyhedra in original units, final (shared) parameters and residual bounds."""
     lo, hi = X.min(axis=0), X.max(axis=0)
     Wo, bo = unscale_scores(part.W, part.b, mean, scale)
     regions = polyhedral_partition(Wo, bo, lo, hi, min_radius=1e-9)
@@ -269,9 +338,18 @@ def _build_model(
     return model, labels
 
 
-def _normalised_mse(model: PWAModel, X: np.ndarray, Y: np.ndarray) -> float:
-    var_y = np.var(Y, axis=0) + np.finfo(float).tiny
-    return float(np.mean(np.mean((Y - model.predict(X)) ** 2, axis=0) / var_y))
+def bic(model: PWAModel, X: np.ndarray, Y: np.ndarray) -> float:
+    """Schwarz's criterion of a PWA model on its training data (smaller is better).
+
+    ``sum_o N log(SSE_o / N) + k log N`` with ``k`` the free parameters: one
+    affine map (``(n + 1) m``) per distinct parameter set, and ``n + 1`` per
+    region boundary beyond the first region.
+    """
+    N, n = X.shape
+    floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny) * N
+    sse = np.maximum(np.sum((Y - model.predict(X)) ** 2, axis=0), floor)
+    k = len(set(model.parameter_groups)) * (n + 1) * Y.shape[1] + (model.n_modes - 1) * (n + 1)
+    return float(np.sum(N * np.log(sse / N)) + k * np.log(N))
 
 
 def identify_pwa(
@@ -284,9 +362,8 @@ def identify_pwa(
     dt: float = 1.0,
     local_size: int | None = None,
     max_modes: int = 5,
-    auto_tolerance: float = 0.05,
     n_init: int = 10,
-    refine: int = 3,
+    refine: int = 10,
     max_cluster_samples: int = 3000,
     merge_alpha: float = 0.01,
     X_val: ArrayLike | None = None,
@@ -302,7 +379,7 @@ def identify_pwa(
     Y
         ``(N, m)`` outputs (at step ``k + 1``).
     n_modes
-        Number of regions, or ``"auto"`` to choose it by cross-validation.
+        Number of regions, or ``"auto"`` to choose it by :func:`bic`.
     regressors, outputs
         Names (default ``x0..``, ``y0..``).
     dt
@@ -311,8 +388,6 @@ def identify_pwa(
         Size ``c`` of the local data sets (default :func:`default_local_size`).
     max_modes
         Largest number of regions tried with ``"auto"``.
-    auto_tolerance
-        Relative excess of validation error tolerated for a smaller model.
     n_init
         Restarts of the weighted k-means.
     refine
@@ -341,7 +416,9 @@ def identify_pwa(
     regressors = tuple(regressors) if regressors is not None else tuple(f"x{i}" for i in range(n))
     outputs = tuple(outputs) if outputs is not None else tuple(f"y{i}" for i in range(Y.shape[1]))
     if len(regressors) != n or len(outputs) != Y.shape[1]:
-        raise FitError(f"{len(regressors)} regressor names for {n} columns, {len(outputs)} output names for {Y.shape[1]}")
+        raise FitError(
+            f"{len(regressors)} regressor names for {n} columns, {len(outputs)} output names for {Y.shape[1]}"
+        )
     c = default_local_size(n) if local_size is None else int(local_size)
     if X_val is not None or Y_val is not None:
         if X_val is None or Y_val is None:
@@ -358,34 +435,26 @@ def identify_pwa(
         scale[scale == 0] = 1.0
         Xs = (Xt - mean) / scale
         if K == 1:
-            part, _ = _Partition(W=np.zeros((1, n)), b=np.zeros(1)), None
+            part = _Partition(W=np.zeros((1, n)), b=np.zeros(1))
         else:
             part, _ = _fit_fixed(Xs, Yt, K, rng=rng, **opts)
         return _build_model(Xt, Yt, part, mean, scale, regressors=regressors, outputs=outputs, dt=dt,
                             merge_alpha=merge_alpha, X_val=Xv, Y_val=Yv)
 
-    cv_error: dict[int, float] = {}
+    criterion: dict[int, float] = {}
+    fits: dict[int, tuple[PWAModel, np.ndarray]] = {}
     if n_modes == "auto":
         if max_modes < 1:
             raise FitError("max_modes must be at least 1")
-        rng = np.random.default_rng(random_state)
-        perm = rng.permutation(N)
-        folds = np.array_split(perm, 3) if N <= 5000 else [perm[: int(0.3 * N)]]
         for K in range(1, max_modes + 1):
-            errs = []
-            for f, test in enumerate(folds):
-                train = np.setdiff1d(perm, test)
-                try:
-                    model, _ = fit_k(X[train], Y[train], K, random_state + 1000 * K + f)
-                except FitError:
-                    errs.append(np.inf)
-                    continue
-                errs.append(_normalised_mse(model, X[test], Y[test]))
-            cv_error[K] = float(np.mean(errs))
-        best = min(cv_error.values())
-        if not np.isfinite(best):
-            raise FitError("no number of modes could be fitted in cross-validation")
-        K_final = min(K for K, e in cv_error.items() if e <= best * (1.0 + auto_tolerance))
+            try:
+                fits[K] = fit_k(X, Y, K, random_state, X_val, Y_val)
+            except FitError:
+                continue
+            criterion[K] = bic(fits[K][0], X, Y)
+        if not criterion:
+            raise FitError("no number of modes could be fitted")
+        K_final = min(criterion, key=criterion.get)
     else:
         try:
             K_final = int(n_modes)
@@ -393,7 +462,7 @@ def identify_pwa(
             raise FitError(f"n_modes must be a positive integer or 'auto', not {n_modes!r}") from None
         if K_final < 1:
             raise FitError(f"n_modes must be a positive integer or 'auto', not {n_modes!r}")
-    model, labels = fit_k(X, Y, K_final, random_state, X_val, Y_val)
+    model, labels = fits[K_final] if K_final in fits else fit_k(X, Y, K_final, random_state, X_val, Y_val)
     train_fit = fit_percent(Y, model.predict(X))
     val_fit = fit_percent(Y_val, model.predict(X_val)) if X_val is not None else None
     return PWAFit(
@@ -401,13 +470,13 @@ def identify_pwa(
         labels=labels,
         n_modes=model.n_modes,
         n_parameter_sets=len(set(model.parameter_groups)),
-        cv_error=cv_error,
+        criterion=criterion,
         train_fit_pct=train_fit,
         validation_fit_pct=val_fit,
         fit_time_s=time.perf_counter() - t0,
     )
 
 
-def fit_pwa(X: ArrayLike, Y: ArrayLike, **options) -> PWAModel:
+def fit_pwa(X: ArrayLike, Y: ArrayLike, **options: object) -> PWAModel:
     """:func:`identify_pwa` returning the model only (same options)."""
     return identify_pwa(X, Y, **options).model

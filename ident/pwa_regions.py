@@ -1,10 +1,14 @@
 """Region estimation for PWA models: a multi-class linear classifier, then polyhedra.
 
 The labelled samples of each mode are separated by a multicategory linear
-support vector machine (Crammer and Singer's formulation, scikit-learn's
-``LinearSVC(multi_class="crammer_singer")``, the multicategory SVM that
-Ferrari-Trecate et al. use; Bredensteiner and Bennett's MSVM is its cousin).
-It learns one affine score per mode, ``s_i(phi) = w_i^T phi + b_i``, and assigns
+classifier: the robust linear program of Bennett and Mangasarian's
+multicategory discrimination (MRLP, one of the two classifiers Ferrari-Trecate
+et al. use) with a small 1-norm margin term (so, a 1-norm multicategory SVM),
+solved by HiGHS. scikit-learn's ``LinearSVC(multi_class="crammer_singer")``
+was tried first: at the large ``C`` needed to place boundaries between close
+samples of two modes its solver did not converge and left 1-3 % of
+separable training samples on the wrong side. The classifier learns one
+affine score per mode, ``s_i(phi) = w_i^T phi + b_i``, and assigns
 ``phi`` to ``argmax_i s_i(phi)``. That rule is a partition of the whole space
 into convex polyhedra::
 
@@ -30,8 +34,9 @@ def fit_scores(
     K: int,
     *,
     costs: np.ndarray | None = None,
+    boundary: np.ndarray | None = None,
     l1: float = 1e-6,
-    max_samples: int = 30_000,
+    max_samples: int = 20_000,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Affine scores of a multicategory linear classifier (1-norm MSVM, one LP).
@@ -39,12 +44,13 @@ def fit_scores(
     Solves, with HiGHS, the robust linear program of Bennett and Mangasarian's
     multicategory discrimination with a 1-norm margin term::
 
-        min  sum_i 1/|C_i| sum_{k in C_i} sum_{j != i} c_kj s_kj  +  l1 * sum |W|
+        min  sum_i N/(K |C_i|) sum_{k in C_i} sum_{j != i} c_kj s_kj  +  l1 * sum |W|
         s.t. (w_i - w_j)^T x_k + b_i - b_j >= 1 - s_kj,   s_kj >= 0,
 
     for every sample ``k`` of class ``i``. Misclassified samples cost their
     distance to the right side (hinge) times the cost ``c_kj``, classes count
-    equally whatever their size, and the small ``l1`` term picks a wide-margin
+    equally whatever their size (a sample weighs 1 on average, so ``l1`` means
+    the same at every N), and the small ``l1`` term picks a wide-margin
     solution among the separating ones. Costs make the classification
     cost-sensitive: a sample that mode ``j`` predicts about as well as its own
     mode barely constrains the boundary between the two.
@@ -62,9 +68,13 @@ def fit_scores(
         (the entry of its own class is ignored); default 1.
     l1
         Weight of the 1-norm of the score slopes.
+    boundary
+        ``(N,)`` bool: samples near a boundary (e.g. whose neighbourhood holds
+        several labels). When subsampling they are kept first, since they are
+        the ones that place the boundaries.
     max_samples
-        At most this many samples (drawn at random) enter the LP, which bounds
-        its cost on large data.
+        At most this many samples enter the LP (the boundary samples, then a
+        random draw of the others), which bounds its cost on large data.
 
     Returns
     -------
@@ -79,7 +89,13 @@ def fit_scores(
         return np.zeros((1, n)), np.zeros(1)
     if Xs.shape[0] > max_samples:
         rng = rng or np.random.default_rng(0)
-        keep = rng.choice(Xs.shape[0], size=max_samples, replace=False)
+        pool = np.zeros(Xs.shape[0], dtype=bool) if boundary is None else np.asarray(boundary, dtype=bool)
+        first = np.flatnonzero(pool)
+        if first.size >= max_samples:
+            keep = rng.choice(first, size=max_samples, replace=False)
+        else:
+            rest = rng.choice(np.flatnonzero(~pool), size=max_samples - first.size, replace=False)
+            keep = np.concatenate([first, rest])
         Xs, labels = Xs[keep], labels[keep]
         costs = None if costs is None else costs[keep]
         counts = np.bincount(labels, minlength=K)
@@ -116,7 +132,7 @@ def fit_scores(
     put(2 * nW + K + rows, -np.ones(R))
     A = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rr), np.concatenate(cols))),
                           shape=(R, 2 * nW + K + R))
-    cost = np.concatenate([np.full(2 * nW, l1), np.zeros(K), ckj / counts[iis]])
+    cost = np.concatenate([np.full(2 * nW, l1), np.zeros(K), ckj * (N / K) / counts[iis]])
     bounds = [(0, None)] * (2 * nW) + [(None, None)] * K + [(0, None)] * R
     res = linprog(cost, A_ub=A, b_ub=-np.ones(R), bounds=bounds, method="highs")
     if res.status != 0:

@@ -1,0 +1,168 @@
+"""Benchmarks of the PWARX identification (ident.pwa_fit), on fixed seeds.
+
+Prints one table per example. Columns: one-step FIT % on the training data
+(identified / true model), the same on a fresh validation set of the same size,
+misclassification % on the validation set (identified region's affine map is
+not the true one), parameter error max_i ||theta_i_hat - theta_i|| / ||theta_i||,
+chosen (fixed or auto) vs true number of regions and of parameter sets, fit
+time. Run: ``python benchmarks/pwa.py [--quick] [--skip-auto] [--no-real]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ident.metrics import fit_percent
+from ident.pwa_examples import Example, match_modes, parameter_error, shared_parameters, three_mode
+from ident.pwa_fit import identify_pwa
+
+SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
+HEADER = (f"{'example':<14}{'N':>7}{'sigma':>6}{'seed':>5}{'modes':>6}{'K':>3}{'sets':>5}"
+          f"{'trFIT':>7}{'trTrue':>7}{'vaFIT':>7}{'vaTrue':>7}{'mis%':>6}{'perr':>7}{'time_s':>8}")
+
+
+def _row(name: str, ex: Example, val: Example, sigma: float, seed: int, modes, true_k: int, true_sets: int) -> dict:
+    t0 = time.perf_counter()
+    fit = identify_pwa(ex.X, ex.Y, n_modes=modes, X_val=val.X, Y_val=val.Y, random_state=seed)
+    elapsed = time.perf_counter() - t0
+    m = fit.model
+    th_hat = np.stack([md.theta[:, 0] for md in m.modes])
+    mapped = match_modes(th_hat, ex.theta)[m.mode_of(val.X, extrapolate=True)]
+    wrong = np.any(ex.theta[mapped] != ex.theta[val.region], axis=1)
+    out = dict(
+        name=name, N=ex.X.shape[0], sigma=sigma, seed=seed, modes=str(modes), K=m.n_modes, sets=fit.n_parameter_sets,
+        tr=fit.train_fit_pct[0], trt=fit_percent(ex.Y, ex.y_true)[0], va=fit.validation_fit_pct[0],
+        vat=fit_percent(val.Y, val.y_true)[0], mis=100 * wrong.mean(), perr=parameter_error(th_hat, ex.theta),
+        time=elapsed, true_k=true_k, true_sets=true_sets,
+    )
+    print(f"{name:<14}{out['N']:>7}{sigma:>6.2f}{seed:>5}{out['modes']:>6}{out['K']:>3}{out['sets']:>5}"
+          f"{out['tr']:>7.2f}{out['trt']:>7.2f}{out['va']:>7.2f}{out['vat']:>7.2f}{out['mis']:>6.2f}"
+          f"{out['perr']:>7.3f}{elapsed:>8.2f}", flush=True)
+    return out
+
+
+def _summary(rows: list[dict], label: str) -> None:
+    if not rows:
+        return
+    mis = np.array([r["mis"] for r in rows])
+    dtr = np.array([r["trt"] - r["tr"] for r in rows])
+    dva = np.array([r["vat"] - r["va"] for r in rows])
+    right = sum(r["K"] == r["true_k"] for r in rows)
+    print(f"  summary {label}: max mis {mis.max():.2f} %, worst train FIT gap {dtr.max():.2f}, "
+          f"worst validation FIT gap {dva.max():.2f}, median validation gap {np.median(dva):.2f}, "
+          f"right K {right}/{len(rows)}, max time {max(r['time'] for r in rows):.2f} s")
+
+
+def pick_and_place(path: Path) -> None:
+    """Juloski et al.'s pick-and-place machine: decimate 10, na = nb = 2, 4800 train / 1200 validation."""
+    import scipy.io
+
+    d = scipy.io.loadmat(path)
+    u = np.asarray(d["u"], dtype=float).ravel()[::10]
+    y = np.asarray(d["y"], dtype=float).ravel()[::10]
+    X = np.c_[y[1:-1], y[:-2], u[1:-1], u[:-2]]
+    Y = y[2:, None]
+    Xt, Yt, Xv, Yv = X[:4800], Y[:4800], X[4800:6000], Y[4800:6000]
+    names = ("y", "y[-1]", "u", "u[-1]")
+    print(f"\npick-and-place ({path.name}): decimated by 10, PWARX na = nb = 2, train 4800, validate 1200")
+    print(f"{'modes':>6}{'K':>3}{'1step_tr':>10}{'1step_va':>10}{'sim_va':>8}{'time_s':>8}")
+    for modes in (1, 2, 3):
+        t0 = time.perf_counter()
+        fit = identify_pwa(Xt, Yt, n_modes=modes, regressors=names, outputs=("y",), X_val=Xv, Y_val=Yv)
+        elapsed = time.perf_counter() - t0
+        sim = fit.model.simulate(Xv[0], Xv[1:])
+        print(f"{modes:>6}{fit.n_modes:>3}{fit.train_fit_pct[0]:>10.2f}{fit.validation_fit_pct[0]:>10.2f}"
+              f"{fit_percent(Yv, sim)[0]:>8.2f}{elapsed:>8.2f}", flush=True)
+
+
+def _rate_rows(label: str, train_logs: list[Path], val_logs: list[Path], modes_list) -> None:
+    """One-step and 50-step open-loop rate errors: linear hover model vs identified models."""
+    from ident.metrics import multistep_error
+    from ident.readers import read_log
+    from ident.rate_regressors import RATE_OUTPUTS, RATE_REGRESSORS, hover_rate_model, rate_data, rate_design
+
+    X, Y, _ = rate_design(rate_data([read_log(p) for p in train_logs]))
+    Xv, Yv, segv = rate_design(rate_data([read_log(p) for p in val_logs]))
+    print(f"\nrate dynamics, {label}: train {', '.join(p.name for p in train_logs)} ({len(X)} rows), "
+          f"validate {', '.join(p.name for p in val_logs)} ({len(Xv)} rows), dt = 0.01 s")
+    print(f"{'model':<16}{'K':>3}{'1step_rms_p':>12}{'_q':>10}{'_r':>10}{'50step_rms_p':>13}{'_q':>10}{'_r':>10}"
+          f"{'fit_s':>7}   [rad/s, validation]")
+    lo, hi = np.minimum(X.min(0), Xv.min(0)), np.maximum(X.max(0), Xv.max(0))
+    models = [("hover-linear", hover_rate_model(lo, hi), 0.0)]
+    for modes in modes_list:
+        t0 = time.perf_counter()
+        fit = identify_pwa(X, Y, n_modes=modes, max_modes=3, regressors=RATE_REGRESSORS, outputs=RATE_OUTPUTS,
+                           dt=0.01)
+        models.append((f"pwa modes={modes}", fit.model, time.perf_counter() - t0))
+    for name, model, t in models:
+        one = np.sqrt(np.mean((Yv - model.predict(Xv)) ** 2, axis=0))
+        ms = multistep_error(model, Xv, Yv, 50, segments=segv).horizon_rms
+        print(f"{name:<16}{model.n_modes:>3}{one[0]:>12.4f}{one[1]:>10.4f}{one[2]:>10.4f}"
+              f"{ms[0]:>13.4g}{ms[1]:>10.4g}{ms[2]:>10.4g}{t:>7.2f}", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer seeds and sizes")
+    ap.add_argument("--skip-auto", action="store_true", help="skip the --modes auto runs")
+    ap.add_argument("--no-real", action="store_true", help="skip the real data (pick-and-place, flights)")
+    ap.add_argument("--rates-only", action="store_true", help="only the rate-dynamics comparison")
+    args = ap.parse_args()
+    seeds = range(3) if args.quick else range(10)
+    if args.rates_only:
+        _rates(args)
+        return
+
+    print("3-mode PWARX example (Ferrari-Trecate et al. 2003), fixed K = 3")
+    print(HEADER)
+    for sigma in (0.05, 0.1, 0.3):
+        rows = [_row("3-mode", three_mode(1000, sigma, s), three_mode(1000, sigma, s + 100), sigma, s, 3, 3, 3)
+                for s in seeds]
+        _summary(rows, f"N=1000 sigma={sigma}")
+    for n in ((200, 100_000) if args.quick else (200, 10_000, 100_000)):
+        rows = [_row("3-mode", three_mode(n, 0.1, s), three_mode(n, 0.1, s + 100), 0.1, s, 3, 3, 3)
+                for s in (seeds if n <= 10_000 else range(2))]
+        _summary(rows, f"N={n} sigma=0.1")
+
+    print("\nshared-parameter 1-D example (two modes, three regions), fixed K = 3")
+    print(HEADER)
+    for n in (70, 300):
+        rows = [_row("shared", shared_parameters(n, s), shared_parameters(n, s + 100), 0.1, s, 3, 3, 2) for s in seeds]
+        _summary(rows, f"N={n}")
+
+    if not args.skip_auto:
+        print("\n--modes auto (BIC, K = 1..5)")
+        print(HEADER)
+        rows = [_row("3-mode", three_mode(1000, 0.1, s), three_mode(1000, 0.1, s + 100), 0.1, s, "auto", 3, 3)
+                for s in seeds]
+        _summary(rows, "3-mode N=1000 sigma=0.1 auto")
+        for n in (70, 300):
+            rows = [_row("shared", shared_parameters(n, s), shared_parameters(n, s + 100), 0.1, s, "auto", 3, 2)
+                    for s in seeds]
+            _summary(rows, f"shared N={n} auto")
+
+    mat = SHARED / "pwa" / "pick_place_headdata_1v6.mat"
+    if not args.no_real and mat.exists():
+        pick_and_place(mat)
+    _rates(args)
+
+
+def _rates(args: argparse.Namespace) -> None:
+    logs = Path(__file__).resolve().parent.parent / "logs"
+    if (logs / "cf21-chirp.usd").exists():
+        _rate_rows("simulated CF2.1 (logs/)", [logs / "cf21-chirp.usd"], [logs / "cf21-multisine.usd"],
+                   (1, 2, 3, "auto"))
+    nano = SHARED / "flights" / "nanobench"
+    if not args.no_real and nano.is_dir():
+        _rate_rows("real NanoBench CF2.1", [nano / "B3_figure8_slow_rep1.csv"], [nano / "B6_linear_ramp_rep1.csv"],
+                   (1, 2, 3, "auto"))
+        _rate_rows("real NanoBench CF2.1", [nano / "B6_linear_ramp_rep1.csv"], [nano / "B3_figure8_slow_rep1.csv"],
+                   (1, 2, 3, "auto"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""Synthetic PWARX examples with known truth (for tests and ``benchmarks/pwa.py``).
+
+* :func:`three_mode` — the classic example of Ferrari-Trecate et al. (2003):
+  ``phi_k = [y_{k-1}, u_{k-1}]``, ``y_k = theta_i^T [phi_k; 1] + e_k`` with
+  ``theta_1 = [-0.4, 1, 1.5]`` where ``[4, -1, 10] [phi; 1] < 0``,
+  ``theta_2 = [0.5, -1, -0.5]`` where that is ``>= 0`` and ``[5, 1, -6] [phi; 1] <= 0``,
+  ``theta_3 = [-0.3, 0.5, -1.7]`` where ``[5, 1, -6] [phi; 1] > 0``;
+  ``u`` uniform in ``[-4, 4]``, ``e`` Gaussian.
+* :func:`shared_parameters` — ``y = u + 0.2`` for ``u <= -1`` and ``u >= 2``,
+  ``y = -u + 2`` between: one affine map on two separate regions (not convex),
+  ``u`` uniform in ``[-4, 4]``, noise variance 0.01 by default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: True parameters of :func:`three_mode`, one row per mode: (a, b, c) of ``y = a y_{k-1} + b u_{k-1} + c``.
+THREE_MODE_THETA = np.array([[-0.4, 1.0, 1.5], [0.5, -1.0, -0.5], [-0.3, 0.5, -1.7]])
+#: True parameters of :func:`shared_parameters` per region (left, middle, right): (slope, constant).
+SHARED_THETA = np.array([[1.0, 0.2], [-1.0, 2.0], [1.0, 0.2]])
+
+
+@dataclass(frozen=True)
+class Example:
+    """Data of a synthetic example and its truth.
+
+    Attributes
+    ----------
+    X, Y
+        ``(N, n)`` regressors and ``(N, 1)`` noisy outputs.
+    region
+        ``(N,)`` true region of each sample.
+    theta
+        ``(R, n + 1)`` true parameters of each region.
+    y_true
+        ``(N,)`` noise-free outputs ``theta_region^T [phi; 1]``.
+    """
+
+    X: np.ndarray
+    Y: np.ndarray
+    region: np.ndarray
+    theta: np.ndarray
+    y_true: np.ndarray
+
+
+def three_mode_region(X: np.ndarray) -> np.ndarray:
+    """True region (0, 1, 2) of regressors ``[y_{k-1}, u_{k-1}]`` in :func:`three_mode`."""
+    a = 4.0 * X[:, 0] - X[:, 1] + 10.0
+    b = 5.0 * X[:, 0] + X[:, 1] - 6.0
+    return np.where(a < 0, 0, np.where(b <= 0, 1, 2))
+
+
+def three_mode(n: int, sigma: float, seed: int) -> Example:
+    """Simulate ``n`` steps of the 3-mode PWARX system (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-4.0, 4.0, n)
+    e = sigma * rng.standard_normal(n)
+    X = np.empty((n, 2))
+    y_prev = 0.0
+    th = THREE_MODE_THETA
+    for k in range(n):
+        yp, uk = y_prev, u[k]
+        if 4.0 * yp - uk + 10.0 < 0:
+            i = 0
+        elif 5.0 * yp + uk - 6.0 <= 0:
+            i = 1
+        else:
+            i = 2
+        X[k, 0], X[k, 1] = yp, uk
+        y_prev = th[i, 0] * yp + th[i, 1] * uk + th[i, 2] + e[k]
+    region = three_mode_region(X)
+    y_true = np.einsum("nj,nj->n", np.c_[X, np.ones(n)], th[region])
+    return Example(X=X, Y=(y_true + e)[:, None], region=region, theta=th, y_true=y_true)
+
+
+def shared_parameters(n: int, seed: int, noise_var: float = 0.01) -> Example:
+    """Samples of the 1-D shared-parameter example (see the module docstring)."""
+    rng = np.random.default_rng(seed)
+    u = rng.uniform(-4.0, 4.0, n)
+    region = np.where(u <= -1.0, 0, np.where(u >= 2.0, 2, 1))
+    y_true = SHARED_THETA[region, 0] * u + SHARED_THETA[region, 1]
+    Y = y_true + np.sqrt(noise_var) * rng.standard_normal(n)
+    return Example(X=u[:, None], Y=Y[:, None], region=region, theta=SHARED_THETA, y_true=y_true)
+
+
+def match_modes(theta_hat: np.ndarray, theta_true: np.ndarray) -> np.ndarray:
+    """For each identified parameter vector, the index of the nearest true one."""
+    d = np.linalg.norm(theta_hat[:, None, :] - theta_true[None, :, :], axis=2)
+    return np.argmin(d, axis=1)
+
+
+def parameter_error(theta_hat: np.ndarray, theta_true: np.ndarray) -> float:
+    """``max_i ||theta_i_hat - theta_i|| / ||theta_i||`` over the true modes, each
+    compared with its nearest identified parameter vector."""
+    d = np.linalg.norm(theta_true[:, None, :] - theta_hat[None, :, :], axis=2)
+    return float(np.max(np.min(d, axis=1) / np.linalg.norm(theta_true, axis=1)))

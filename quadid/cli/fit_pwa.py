@@ -1,0 +1,197 @@
+"""``quadid fit pwa``: identify a piecewise-affine (PWARX) model from logs or tables.
+
+Examples::
+
+    quadid fit pwa flight1.usd flight2.usd --preset rates --modes auto -o models/pwa-rates.json
+    quadid fit pwa data.csv --output y --regressors y "y[-1]" u "u[-1]" --modes 3 --json
+
+Regressors are taken at row ``k`` (``"x[-j]"``: column ``x`` at row ``k - j``), the
+outputs at row ``k + 1``. With ``--preset rates`` DATA are flight logs (any format
+``quadid ingest`` reads) and the regressors are ``p, q, r, tau_phi, tau_theta,
+tau_psi`` at 100 Hz (:mod:`ident.rate_regressors`); otherwise ``.csv`` and
+``.parquet`` files are plain tables and other files flight logs, whose
+canonical columns (on a clock of ``1 / --dt``) can be named.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ident.errors import FitError
+from ident.modelio import make_provenance, save_model
+from ident.pwa import parse_regressor_name
+from ident.pwa_fit import PWAFit, identify_pwa
+from ident.rate_regressors import (
+    MOTOR_TIME_CONSTANT,
+    RATE_DT,
+    RATE_OUTPUTS,
+    RATE_REGRESSORS,
+    lagged_design,
+    rate_data,
+    rate_design,
+)
+from ident.readers import read_log
+
+from .output import emit_json
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pwa`` parser to the ``fit`` subcommand's subparsers."""
+    p = subparsers.add_parser(
+        "pwa",
+        help="piecewise-affine model (clustering procedure of Ferrari-Trecate et al.)",
+        description="Identify y_{k+1} = theta_i^T [phi_k; 1] on polyhedral regions of the regressor space.",
+    )
+    p.add_argument("data", nargs="+", metavar="DATA", help="flight logs or CSV/Parquet tables")
+    p.add_argument("--output", nargs="+", metavar="COL", help="output columns (values at the next row)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--regressors", nargs="+", metavar="COL", help="regressor columns, 'x[-j]' for lags")
+    src.add_argument("--preset", choices=["rates"], help="rates: (p, q, r, torques) -> next (p, q, r) at 100 Hz")
+    p.add_argument("--modes", default="auto", help="number of modes, or 'auto' (BIC) [default: auto]")
+    p.add_argument("--max-modes", type=int, default=5, help="largest number of modes tried by 'auto' [5]")
+    p.add_argument("--local-size", type=int, default=None, help="local data set size c [2(n+1)+2]")
+    p.add_argument("--validate", nargs="+", metavar="DATA", default=None, help="validation logs or tables")
+    p.add_argument("--dt", type=float, default=None, help="sample time [s] (logs: 0.01; tables: 1)")
+    p.add_argument("--rotor-lag", type=float, default=MOTOR_TIME_CONSTANT, metavar="SECONDS",
+                   help=f"rates: rotor time constant applied to the PWM torques [{MOTOR_TIME_CONSTANT}]")
+    p.add_argument("--seed", type=int, default=0, help="random seed [0]")
+    p.add_argument("-o", "--out", dest="model_out", default=None, help="write the model JSON here")
+    p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
+    p.add_argument("--plot", default=None, metavar="FILE.png", help="plot the regions and the fit")
+    p.set_defaults(func=run)
+
+
+def _is_table(path: str) -> bool:
+    return Path(path).suffix.lower() in (".csv", ".parquet", ".pq")
+
+
+def _read_table(path: str) -> pd.DataFrame:
+    if Path(path).suffix.lower() == ".csv":
+        return pd.read_csv(path)
+    return pd.read_parquet(path)
+
+
+def _design(
+    paths: list[str], args: argparse.Namespace
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...], float]:
+    """Regressors, outputs, segments, names and dt from the DATA files."""
+    if args.preset == "rates":
+        dt = args.dt or RATE_DT
+        data = rate_data([read_log(p) for p in paths], dt=dt, time_constant=args.rotor_lag)
+        X, Y, seg = rate_design(data)
+        return X, Y, seg, RATE_REGRESSORS, RATE_OUTPUTS, dt
+    if not args.output:
+        raise FitError("--output is required with --regressors")
+    dt = args.dt or (1.0 if all(_is_table(p) for p in paths) else RATE_DT)
+    frames = []
+    for i, path in enumerate(paths):
+        if _is_table(path):
+            frame = _read_table(path)
+        else:
+            cols = sorted({parse_regressor_name(r)[0] for r in args.regressors} | set(args.output))
+            frame = read_log(path).to_frame(rate_hz=1.0 / dt, columns=cols).reset_index(drop=True)
+        frame = frame.copy()
+        frame["__segment"] = i
+        frames.append(frame)
+    table = pd.concat(frames, ignore_index=True)
+    X, Y, seg = lagged_design(table, args.regressors, args.output, table["__segment"].to_numpy())
+    return X, Y, seg, tuple(args.regressors), tuple(args.output), dt
+
+
+def fit_document(fit: PWAFit) -> dict:
+    """The ``--json`` document of a fit."""
+    model = fit.model
+    modes = []
+    for i, m in enumerate(model.modes):
+        entry = m.to_dict()
+        entry["parameter_group"] = model.parameter_groups[i]
+        modes.append(entry)
+    train = fit.train_fit_pct
+    val = fit.validation_fit_pct
+    return {
+        "modes": modes,
+        "train_fit_pct": float(np.mean(train)),
+        "validation_fit_pct": None if val is None else float(np.mean(val)),
+        "train_fit_pct_per_output": dict(zip(model.outputs, np.asarray(train).tolist())),
+        "validation_fit_pct_per_output": None if val is None else dict(zip(model.outputs, np.asarray(val).tolist())),
+        "fit_time_s": fit.fit_time_s,
+        "n_modes": fit.n_modes,
+        "n_parameter_sets": fit.n_parameter_sets,
+        "criterion": {str(k): v for k, v in fit.criterion.items()},
+        "regressors": list(model.regressors),
+        "outputs": list(model.outputs),
+        "dt": model.dt,
+        "domain": {"lo": model.domain_lo.tolist(), "hi": model.domain_hi.tolist()},
+    }
+
+
+def _plot(fit: PWAFit, X: np.ndarray, Y: np.ndarray, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = fit.model
+    modes = model.mode_of(X, extrapolate=True)
+    pred = model.predict(X)
+    n_out = Y.shape[1]
+    fig, axes = plt.subplots(n_out + 1, 1, figsize=(9, 2.2 * (n_out + 1)), constrained_layout=True)
+    ax = axes[0]
+    if X.shape[1] >= 2:
+        sc = ax.scatter(X[:, 0], X[:, 1], c=modes, s=4, cmap="tab10", vmin=0, vmax=9)
+        ax.set_xlabel(model.regressors[0])
+        ax.set_ylabel(model.regressors[1])
+        ax.set_title(f"regions ({model.n_modes} modes) in the first two regressors")
+    else:
+        sc = ax.scatter(X[:, 0], Y[:, 0], c=modes, s=6, cmap="tab10", vmin=0, vmax=9)
+        order = np.argsort(X[:, 0])
+        ax.plot(X[order, 0], pred[order, 0], "k-", lw=0.8)
+        ax.set_xlabel(model.regressors[0])
+        ax.set_ylabel(model.outputs[0])
+        ax.set_title(f"regions ({model.n_modes} modes) and the fitted map")
+    fig.colorbar(sc, ax=ax, label="mode")
+    for o in range(n_out):
+        a = axes[o + 1]
+        k = np.arange(Y.shape[0])
+        a.plot(k, Y[:, o], lw=0.7, label="measured")
+        a.plot(k, pred[:, o], lw=0.7, label=f"one-step (FIT {fit.train_fit_pct[o]:.1f} %)")
+        a.set_ylabel(model.outputs[o])
+        a.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("sample")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fit, save, report."""
+    X, Y, _, regressors, outputs, dt = _design(args.data, args)
+    Xv = Yv = None
+    if args.validate:
+        Xv, Yv, _, _, _, _ = _design(args.validate, args)
+    fit = identify_pwa(
+        X, Y, n_modes=args.modes, regressors=regressors, outputs=outputs, dt=dt, local_size=args.local_size,
+        max_modes=args.max_modes, X_val=Xv, Y_val=Yv, random_state=args.seed,
+    )
+    doc = fit_document(fit)
+    if args.model_out:
+        options = {"preset": args.preset, "regressors": list(regressors), "outputs": list(outputs),
+                   "rotor_lag_s": args.rotor_lag if args.preset == "rates" else None,
+                   "modes": args.modes, "local_size": args.local_size, "seed": args.seed}
+        inputs = list(args.data) + list(args.validate or [])
+        saved = save_model(fit.model, args.model_out, provenance=make_provenance(inputs, options))
+        doc["model_file"] = str(saved)
+    if args.plot:
+        _plot(fit, X, Y, args.plot)
+        doc["plot_file"] = args.plot
+    if args.json:
+        emit_json(doc)
+    else:
+        val = "" if doc["validation_fit_pct"] is None else f", validation FIT {doc['validation_fit_pct']:.1f} %"
+        print(f"{fit.n_modes} modes ({fit.n_parameter_sets} parameter sets), "
+              f"train FIT {doc['train_fit_pct']:.1f} %{val}, {fit.fit_time_s:.2f} s"
+              + (f" -> {doc['model_file']}" if args.model_out else ""))
+    return 0
