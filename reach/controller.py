@@ -17,7 +17,7 @@ the controller is sampled and held (zero-order hold), ``tau_k = -K_I x_I,k -
 K_f y_k``, the integral advanced by forward Euler ``x_I,k+1 = x_I,k + dt y_k``,
 and in region ``i``::
 
-    y_{k+1} = A_i phi_k + c_i + w_k,   |w_k| <= residual_max_i,
+    y_{k+1} = A_i phi_k + c_i + w_k,   |w_k| <= residual_bound_i (the larger of the training and validation max),
 
 with ``phi_k`` a linear function of ``z_k``. Exogenous regressors (e.g.
 ``vbat``) are time-varying inputs bounded by an interval (by default the
@@ -225,8 +225,8 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         F[n_out:2 * n_out, :n_out] = model.dt * np.eye(n_out)
         noise_lo = np.zeros(n)
         noise_hi = np.zeros(n)
-        noise_lo[:n_out] = -mode.residual_max
-        noise_hi[:n_out] = mode.residual_max
+        noise_lo[:n_out] = -mode.residual_bound
+        noise_hi[:n_out] = mode.residual_bound
         noise_lo[2 * n_out:] = elo
         noise_hi[2 * n_out:] = ehi
         H = mode.H @ M

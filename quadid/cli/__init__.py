@@ -21,6 +21,7 @@ from reach.errors import ReachError
 #: Subcommand modules, in the order ``quadid --help`` lists them.
 SUBCOMMANDS: tuple[str, ...] = (
     "ingest",
+    "fit",
     "design",
     "simulate",
     "verify",
