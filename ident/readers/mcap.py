@@ -20,7 +20,8 @@ Decoded messages are flattened into columns: nested fields join with ``.``
 (``angular_velocity.x``) and array elements get their index
 (``orientation_covariance.0``); arrays longer than :data:`MAX_ARRAY_ELEMENTS`
 (images, point clouds) are kept as their length only (``data.len``). Fields
-a message lacks (variable-length arrays, JSON keys) are NaN.
+a message lacks (variable-length arrays, JSON keys) are NaN, or ``""`` in text
+columns; a JSON field whose values mix numbers and text becomes text.
 
 Canonical signals come from the presets of :mod:`ident.readers.mcap_presets`
 (``sensor_msgs/msg/Imu``, ``sensor_msgs/msg/BatteryState``,
@@ -30,7 +31,9 @@ user ``mapping``, which wins over the presets.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import io
 import json
 import struct
 from collections.abc import Callable, Mapping, Sequence
@@ -48,14 +51,16 @@ from mcap_ros2.decoder import DecoderFactory
 
 from ..errors import LogFormatError
 from ..flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream
-from ..schema import SignalSpec, parse_mapping_entry
+from ..schema import SignalSpec
 from .mcap_presets import LOG_DATA_GENERIC, SCHEMA_DERIVED, SCHEMA_SIGNALS, rename_generic_values
+from .usermap import signals_for, user_mapping
 
 MAGIC = b"\x89MCAP0\r\n"
 #: Arrays longer than this are kept as their length only.
 MAX_ARRAY_ELEMENTS = 64
 #: Chunks claiming to decompress to more than this are treated as damaged.
 MAX_CHUNK_BYTES = 1 << 32
+_INT64_MAX = (1 << 63) - 1
 #: What the mcap library and the decoders raise on damaged bytes.
 _LIBRARY_ERRORS = (
     McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError,
@@ -108,21 +113,40 @@ class _ChannelData:
     failure_offset: int | None = None
 
 
+_LEAVES = (float, int, str, bool)
+_SEQUENCES = (list, tuple, bytes, bytearray)
+#: Message class -> its field names (``__slots__`` of mcap-ros2-support's classes).
+_SLOTS: dict[type, tuple[str, ...]] = {}
+
+
 def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
     """Flatten a decoded message (slots object, dict, list, scalar) into ``out``."""
-    slots = getattr(type(value), "__slots__", None)
-    if slots is not None and not isinstance(value, (str, bytes)):
+    kind = type(value)
+    if kind in _LEAVES:
+        out[prefix or "value"] = value
+        return
+    slots = _SLOTS.get(kind)
+    if slots is None and kind not in _SEQUENCES and kind is not dict:
+        found = getattr(kind, "__slots__", None)
+        if found is not None:
+            slots = _SLOTS[kind] = tuple(found)
+    if slots is not None:
+        head = f"{prefix}." if prefix else ""
         for name in slots:
-            _flatten(getattr(value, name, None), f"{prefix}.{name}" if prefix else name, out)
-    elif isinstance(value, dict):
+            item = getattr(value, name, None)
+            if type(item) in _LEAVES:
+                out[head + name] = item
+            else:
+                _flatten(item, head + name, out)
+    elif kind is dict:
+        head = f"{prefix}." if prefix else ""
         for name, item in value.items():
-            _flatten(item, f"{prefix}.{name}" if prefix else str(name), out)
-    elif isinstance(value, (list, tuple, bytes, bytearray)) or hasattr(value, "tobytes"):
-        items = list(value)
-        if len(items) > MAX_ARRAY_ELEMENTS:
-            out[f"{prefix}.len"] = len(items)
+            _flatten(item, head + str(name), out)
+    elif kind in _SEQUENCES or hasattr(value, "tobytes"):
+        if len(value) > MAX_ARRAY_ELEMENTS:
+            out[f"{prefix}.len"] = len(value)
         else:
-            for i, item in enumerate(items):
+            for i, item in enumerate(value):
                 _flatten(item, f"{prefix}.{i}", out)
     elif value is None:
         out[prefix or "value"] = np.nan
@@ -130,8 +154,23 @@ def _flatten(value: Any, prefix: str, out: dict[str, Any]) -> None:
         out[prefix or "value"] = value
 
 
+def _missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and value != value)
+
+
+def _object_column(values: np.ndarray) -> np.ndarray:
+    """A column of mixed Python values: float64 if every present value is a
+    number (bools as 0/1), else text with ``""`` where missing."""
+    present = [v for v in values if not _missing(v)]
+    if all(isinstance(v, (int, float, np.number)) for v in present):
+        return np.array([np.nan if _missing(v) else float(v) for v in values], dtype=np.float64)
+    text = np.empty(len(values), dtype=object)
+    text[:] = ["" if _missing(v) else str(v) for v in values]
+    return text
+
+
 def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """Rows of flattened fields -> one array per field (NaN where missing)."""
+    """Rows of flattened fields -> one array per field (NaN, or ``""`` for text, where missing)."""
     if not rows:
         return {}
     frame = pd.DataFrame.from_records(rows)
@@ -139,45 +178,22 @@ def _columns(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     for name in frame.columns:
         col = frame[name]
         if col.dtype == object or pd.api.types.is_string_dtype(col.dtype):
-            values = col.to_numpy(dtype=object)
-            numeric = all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool) for v in values)
-            out[str(name)] = values.astype(np.float64) if numeric else values
+            out[str(name)] = _object_column(col.to_numpy(dtype=object))
         else:
             out[str(name)] = col.to_numpy()
     return out
 
 
-def _user_mapping(mapping: Mapping[str, SignalSpec] | Sequence[str] | None) -> dict[str, SignalSpec]:
-    if mapping is None:
-        return {}
-    if isinstance(mapping, Mapping):
-        return dict(mapping)
-    try:
-        return dict(parse_mapping_entry(e) for e in mapping)
-    except ValueError as exc:
-        raise LogFormatError("<mapping>", str(exc)) from None
-
-
-def _signals_for(topic: str, schema_name: str, user: Mapping[str, SignalSpec]) -> dict[str, SignalSpec]:
-    signals = dict(SCHEMA_SIGNALS.get(schema_name, {}))
-    for key, spec in user.items():
-        if key.startswith(f"{topic}."):
-            signals[key[len(topic) + 1:]] = spec
-        elif not key.startswith("/"):
-            signals[key] = spec
-    return signals
-
-
 class _McapScan:
     """One pass over the records of a file, collecting messages per channel."""
 
-    def __init__(self, path: str) -> None:
-        self.path = path
+    def __init__(self) -> None:
         self.factory = DecoderFactory()
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, _ChannelData] = {}
         self.issues: list[LogIssue] = []
         self.unknown_channel = 0
+        self.bad_time = 0
 
     def _decoder(self, channel: Channel, schema: Schema | None) -> Callable[[bytes], Any] | None:
         encoding = channel.message_encoding
@@ -185,8 +201,9 @@ class _McapScan:
             return json.loads
         if encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
             try:
-                return self.factory.decoder_for(encoding, schema)
-            except _LIBRARY_ERRORS as exc:
+                with contextlib.redirect_stderr(io.StringIO()):  # the ROS IDL parser prints its complaints
+                    return self.factory.decoder_for(encoding, schema)
+            except Exception as exc:  # noqa: BLE001 - the vendored ROS IDL parser raises its own types
                 self.issues.append(LogIssue(
                     "bad_schema",
                     f"topic {channel.topic!r}: schema {schema.name!r} cannot be parsed ({exc}); "
@@ -212,6 +229,9 @@ class _McapScan:
             if data is None:
                 self.unknown_channel += 1
                 return
+            if record.log_time > _INT64_MAX or record.publish_time > _INT64_MAX:
+                self.bad_time += 1
+                return
             row: dict[str, Any] = {}
             if data.decode is not None:
                 try:
@@ -233,25 +253,24 @@ class _McapScan:
 
 
 def _scan(path: str, size: int) -> _McapScan:
-    scan = _McapScan(path)
+    scan = _McapScan()
     with open(path, "rb") as fh:
         exact = _ExactFile(fh, size)
-        reader = StreamReader(exact, emit_chunks=True, validate_crcs=False, record_size_limit=size)
+        reader = StreamReader(exact, emit_chunks=True, validate_crcs=False, record_size_limit=None)
         records = reader.records
         start, complete = len(MAGIC), False
         while True:
             try:
                 record = next(records)
             except StopIteration:
-                complete = True
+                complete, start = True, exact.tell()
                 break
             except _Truncated as exc:
-                scan.issues.append(LogIssue(
-                    "truncated",
-                    f"the file ends inside a record at offset {start} ({exc.wanted} more bytes wanted, "
-                    f"{exc.left} left); the {size - start} bytes from there were dropped",
-                    start,
-                ))
+                where = (f"at offset {start} after a complete record, before the end of the file (footer or closing "
+                         "magic missing)" if exc.offset == start
+                         and exc.left == 0 else
+                         f"inside the record at offset {start}; its {size - start} bytes were dropped")
+                scan.issues.append(LogIssue("truncated", f"the file ends {where} (cut short)", start))
                 break
             except _LIBRARY_ERRORS as exc:
                 scan.issues.append(LogIssue(
@@ -337,7 +356,7 @@ def read(
     with open(path, "rb") as fh:
         if fh.read(len(MAGIC)) != MAGIC:
             raise LogFormatError(path, "not an MCAP file (bad magic)", 0)
-    user = _user_mapping(mapping)
+    user = user_mapping(mapping)
     scan = _scan(path, size)
     issues = list(scan.issues)
     streams: dict[str, Stream] = {}
@@ -347,7 +366,8 @@ def read(
         name = topic if topics.count(topic) == 1 else f"{topic}#{data.channel.id}"
         schema_name = data.schema.name if data.schema is not None else ""
         vars_ = (log_vars or {}).get(topic)
-        streams[name] = _stream(name, data, _signals_for(topic, schema_name, user), vars_)
+        signals = signals_for((name, topic), SCHEMA_SIGNALS.get(schema_name, {}), user)
+        streams[name] = _stream(name, data, signals, vars_)
         if data.failed:
             issues.append(LogIssue(
                 "decode_error",
@@ -359,6 +379,11 @@ def read(
         issues.append(LogIssue(
             "unknown_channel",
             f"{scan.unknown_channel} message(s) on a channel never declared were dropped",
+        ))
+    if scan.bad_time:
+        issues.append(LogIssue(
+            "bad_time",
+            f"{scan.bad_time} message(s) with a time beyond the int64-ns range were dropped",
         ))
     if sha256 is None:
         sha256 = hashlib.sha256(Path(path).read_bytes()).hexdigest()
