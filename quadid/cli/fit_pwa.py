@@ -34,9 +34,10 @@ from ident.rate_regressors import (
     rate_data,
     rate_design,
 )
-from ident.readers import read_log
+from ident.readers.csvtable import read_csv_table
 
 from .output import emit_json
+from .readopts import add_read_options, read_with_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -62,6 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--out", dest="model_out", default=None, help="write the model JSON here")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="plot the regions and the fit")
+    add_read_options(p)
     p.set_defaults(func=run)
 
 
@@ -70,9 +72,13 @@ def _is_table(path: str) -> bool:
 
 
 def _read_table(path: str) -> pd.DataFrame:
+    """A plain numeric table; bad rows of a CSV are dropped as the log readers drop them."""
     if Path(path).suffix.lower() == ".csv":
-        return pd.read_csv(path)
-    return pd.read_parquet(path)
+        return read_csv_table(path).frame
+    try:
+        return pd.read_parquet(path)
+    except (OSError, ValueError) as exc:
+        raise FitError(f"{path}: not a readable Parquet table ({exc})") from None
 
 
 def _design(
@@ -81,7 +87,7 @@ def _design(
     """Regressors, outputs, segments, names and dt from the DATA files."""
     if args.preset == "rates":
         dt = args.dt or RATE_DT
-        data = rate_data([read_log(p) for p in paths], dt=dt, time_constant=args.rotor_lag)
+        data = rate_data([read_with_options(p, args) for p in paths], dt=dt, time_constant=args.rotor_lag)
         X, Y, seg = rate_design(data)
         return X, Y, seg, RATE_REGRESSORS, RATE_OUTPUTS, dt
     if not args.output:
@@ -93,7 +99,7 @@ def _design(
             frame = _read_table(path)
         else:
             cols = sorted({parse_regressor_name(r)[0] for r in args.regressors} | set(args.output))
-            frame = read_log(path).to_frame(rate_hz=1.0 / dt, columns=cols).reset_index(drop=True)
+            frame = read_with_options(path, args).to_frame(rate_hz=1.0 / dt, columns=cols).reset_index(drop=True)
         frame = frame.copy()
         frame["__segment"] = i
         frames.append(frame)

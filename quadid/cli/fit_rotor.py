@@ -47,15 +47,14 @@ from typing import Any
 
 from ident.errors import FitError
 from ident.modelio import file_sha256, load_model, make_provenance, save_model
-from ident.readers import read_log
 from ident.rotor import RotorMap, published_map
-from ident.rotor_families import PUBLISHED
+from ident.rotor_families import FAMILIES, PUBLISHED
 from ident.rotor_flight import fit_rotor_flight
-from ident.rotor_families import FAMILIES
 from ident.rotor_fit import RotorFit, fit_rotor_stand, plot_rotor_fit
 from ident.thrust_stand import StandTable, read_thrust_stand
 
 from .output import emit_json
+from .readopts import add_read_options, read_with_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -90,6 +89,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     flight.add_argument("--arm", type=float, default=0.046, help="arm length [m] (default 0.046)")
     flight.add_argument("--config", default="X", choices=("X", "+"), help="frame layout (default X)")
     flight.add_argument("--rate", type=float, default=500.0, help="resampling rate of the log [Hz] (default 500)")
+    add_read_options(p)
     p.set_defaults(func=run)
 
 
@@ -167,7 +167,7 @@ def run_flight(args: argparse.Namespace) -> int:
             raise FitError(f"--inertia: expected JX,JY,JZ, got {args.inertia!r}") from None
         if len(inertia) != 3:
             raise FitError(f"--inertia: expected 3 values, got {args.inertia!r}")
-    log = read_log(args.data[0])
+    log = read_with_options(args.data[0], args)
     fit = fit_rotor_flight(log.to_frame(args.rate), _base_map(args.base), rate_hz=args.rate, mass=args.mass,
                            inertia=inertia, arm=args.arm, config=args.config)
     model_file = None

@@ -5,12 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ident.errors import LogFormatError
 from ident.flightlog import FlightLog
-from ident.readers import READERS, read_log
-from ident.readers.table import layout_from_entries, load_layout
 
 from .output import emit_json
+from .readopts import add_read_options, read_with_options
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -19,34 +17,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "ingest",
         help="read flight logs, print a summary, optionally export canonical Parquet",
         description=(
-            "Read flight logs (uSD binary, cfclient CSV, CSV/Parquet tables, and the formats "
-            "added by later readers) into the canonical flight log: streams on int64-ns clocks, "
+            "Read flight logs (Crazyflie uSD binary, cfclient CSV, CSV/Parquet tables, MCAP "
+            "(ROS 2), ArduPilot DataFlash, MAVLink tlog, PX4 ULog) into the canonical flight log: streams on int64-ns clocks, "
             "columns in SI units and the paper's frames (body FRD, NED). Prints per file the "
             "format, duration, streams (rows, rate, columns with units) and the issues found."
         ),
     )
     p.add_argument("files", nargs="+", metavar="FILE", help="log files to read")
-    p.add_argument("--format", choices=sorted(READERS), help="force the format instead of detecting it")
-    p.add_argument("--map", action="append", default=[], metavar="CANONICAL=COLUMN[*SCALE]",
-                   help="tables: map a column to a canonical signal (repeatable)")
-    p.add_argument("--map-file", metavar="FILE", help="tables: a JSON/TOML column map")
-    p.add_argument("--time-column", default="t", help="tables with --map: the time column (default t)")
-    p.add_argument("--time-unit", default="s", choices=("s", "ms", "us", "ns"),
-                   help="tables with --map: the time column's unit (default s)")
     p.add_argument("-o", "--output", metavar="OUTDIR",
                    help="write OUTDIR/<stream>.parquet and OUTDIR/meta.json (one sub-folder per file "
                         "when several files are given)")
     p.add_argument("--strict", action="store_true", help="treat any issue found while reading as an error")
     p.add_argument("--json", action="store_true", help="print one JSON document instead of text")
+    add_read_options(p)
     p.set_defaults(func=run)
-
-
-def _options(args: argparse.Namespace) -> dict:
-    if args.map_file:
-        return {"layout": load_layout(args.map_file)}
-    if args.map:
-        return {"layout": layout_from_entries(args.map, args.time_column, args.time_unit)}
-    return {}
 
 
 def _print_text(log: FlightLog) -> None:
@@ -76,12 +60,9 @@ def _out_dirs(outdir: Path, files: list[str]) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     """Read every file; exit 1 on the first unreadable one (or issue, with --strict)."""
-    options = _options(args)
-    if options and args.format not in (None, "table"):
-        raise LogFormatError("<options>", "--map/--map-file apply to tables only")
     logs = []
     for path in args.files:
-        log = read_log(path, format=args.format or ("table" if options else None), **options)
+        log = read_with_options(path, args)
         if args.strict:
             log.check_strict()
         logs.append(log)
