@@ -1,8 +1,10 @@
 """Regenerate the sample logs of ``logs/`` (deterministic: same files on every run).
 
 All flights are of one simulated Crazyflie 2.1 (``crazyflie21(VEHICLE_SEED)``:
-X frame, 29 g, per-motor variation drawn from the seed), flown by
-:func:`ident.sim.simulate_flight`:
+X frame, 29 g, per-motor variation drawn from the seed) carrying a deck that
+raises its inertias by :data:`DECK_INERTIA_FACTOR` over the published nominal
+ones (so that the identified model differs from ``models/crazyflie21-nominal.json``
+in a known way), flown by :func:`ident.sim.simulate_flight`:
 
 * ``cf21-chirp.usd``: 20 s, chirps on the rate references of all three axes
   (identification data), uSD binary v2 at 500 Hz;
@@ -23,9 +25,11 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-from ident.sim import crazyflie21, simulate_flight, write_flight
+from ident.sim import Vehicle, crazyflie21, simulate_flight, write_flight
 
 VEHICLE_SEED = 21
+#: Factors on (Jx, Jy, Jz) of the nominal Crazyflie 2.1 (a deck on top).
+DECK_INERTIA_FACTOR = (1.15, 1.15, 1.10)
 HERE = Path(__file__).resolve().parent
 
 #: (file, scenario, flight seed, duration [s], initial state of charge, format)
@@ -36,9 +40,17 @@ SAMPLES = (
 )
 
 
+def sample_vehicle() -> Vehicle:
+    """The simulated vehicle of every sample log."""
+    vehicle = crazyflie21(VEHICLE_SEED)
+    fx, fy, fz = DECK_INERTIA_FACTOR
+    p = vehicle.params
+    return replace(vehicle, params=replace(p, name=f"{p.name}-deck", Jx=p.Jx * fx, Jy=p.Jy * fy, Jz=p.Jz * fz))
+
+
 def main() -> None:
     """Write every sample and print its files and sizes."""
-    vehicle = crazyflie21(VEHICLE_SEED)
+    vehicle = sample_vehicle()
     total = 0
     for name, scenario, seed, duration, soc, fmt in SAMPLES:
         result = simulate_flight(scenario, replace(vehicle, initial_soc=soc), seed=seed, duration=duration)

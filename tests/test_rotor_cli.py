@@ -68,11 +68,15 @@ def test_fit_rotor_flight_mode(repo_root, tmp_path, capsys):
     if not log.is_file():
         pytest.skip("logs/cf21-multisine.usd not generated")
     out = tmp_path / "rotor-flight.json"
-    assert _run([str(log), "--flight", "--mass", "0.029", "--inertia", "16.57e-6,16.66e-6,29.26e-6",
+    truth = json.loads(log.with_suffix(".truth.json").read_text())["vehicle"]
+    p = truth["params"]
+    assert _run([str(log), "--flight", "--mass", str(p["m"]), "--inertia", f"{p['Jx']!r},{p['Jy']!r},{p['Jz']!r}",
                  "-o", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["mode"] == "flight" and doc["model_file"] == str(out)
-    assert doc["physical"]["k_tau"]["ci95"][0] < 0.00594 < doc["physical"]["k_tau"]["ci95"][1]
+    k_tau = sum(m["torque_coeff"] * m["thrust_scale"] for m in truth["motors"]) / sum(
+        m["thrust_scale"] for m in truth["motors"])
+    assert doc["physical"]["k_tau"]["ci95"][0] < k_tau < doc["physical"]["k_tau"]["ci95"][1]
     assert isinstance(load_model(out), RotorMap)
     assert read_document(out)["provenance"]["inputs"][0]["sha256"] == file_sha256(log)
     from ident.errors import FitError
