@@ -76,6 +76,10 @@ class PWAMode:
         holds no data; its residual bounds are then the largest of all modes).
     validation_residual_max, validation_residual_rms
         The same on validation data, when some fell in the region (else ``None``).
+    conformance_residual_max
+        ``(n_out,)`` disturbance bound grown by a reachset-conformance check
+        (:func:`reach.conformance.check_conformance`) until the measured
+        trajectories lie in the reach sets, when one was run (else ``None``).
     """
 
     theta: np.ndarray
@@ -86,6 +90,7 @@ class PWAMode:
     n_train: int = 0
     validation_residual_max: np.ndarray | None = None
     validation_residual_rms: np.ndarray | None = None
+    conformance_residual_max: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -96,20 +101,24 @@ class PWAMode:
         set_(self, "residual_rms", _array(self.residual_rms, 1, "residual_rms"))
         set_(self, "validation_residual_max", _optional(self.validation_residual_max, "validation_residual_max"))
         set_(self, "validation_residual_rms", _optional(self.validation_residual_rms, "validation_residual_rms"))
+        set_(self, "conformance_residual_max", _optional(self.conformance_residual_max, "conformance_residual_max"))
         n_out = self.theta.shape[1]
         if self.H.shape != (self.h.size, self.theta.shape[0] - 1):
             raise ValueError(f"H has shape {self.H.shape}, expected ({self.h.size}, {self.theta.shape[0] - 1})")
-        for name in ("residual_max", "residual_rms", "validation_residual_max", "validation_residual_rms"):
+        for name in ("residual_max", "residual_rms", "validation_residual_max", "validation_residual_rms",
+                     "conformance_residual_max"):
             value = getattr(self, name)
             if value is not None and value.shape != (n_out,):
                 raise ValueError(f"{name} has shape {value.shape}, expected ({n_out},)")
 
     @property
     def residual_bound(self) -> np.ndarray:
-        """``(n_out,)`` largest residual seen on training or validation data (the disturbance bound to use)."""
-        if self.validation_residual_max is None:
-            return self.residual_max
-        return np.maximum(self.residual_max, self.validation_residual_max)
+        """``(n_out,)`` the disturbance bound to use: the largest of the training, validation and conformance bounds."""
+        bound = self.residual_max
+        for extra in (self.validation_residual_max, self.conformance_residual_max):
+            if extra is not None:
+                bound = np.maximum(bound, extra)
+        return bound
 
     @property
     def A(self) -> np.ndarray:
@@ -138,6 +147,8 @@ class PWAMode:
             out["validation_residual_max"] = self.validation_residual_max.tolist()
         if self.validation_residual_rms is not None:
             out["validation_residual_rms"] = self.validation_residual_rms.tolist()
+        if self.conformance_residual_max is not None:
+            out["conformance_residual_max"] = self.conformance_residual_max.tolist()
         return out
 
     @classmethod
@@ -151,6 +162,7 @@ class PWAMode:
             n_train=int(data.get("n_train", 0)),
             validation_residual_max=data.get("validation_residual_max"),
             validation_residual_rms=data.get("validation_residual_rms"),
+            conformance_residual_max=data.get("conformance_residual_max"),
         )
 
 

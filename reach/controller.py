@@ -12,21 +12,25 @@ i.e. ``x' = A x + E B`` with the couplings ``B`` as inputs, which a relaxation
 (:mod:`reach.relax`) bounds.
 
 Sampled loop (identified PWA model, :class:`ident.pwa.PWAModel`). State
-``z = (outputs, their integral states, exogenous regressors)``; per step ``dt``
-the controller is sampled and held (zero-order hold), ``tau_k = -K_I x_I,k -
-K_f y_k``, the integral advanced by forward Euler ``x_I,k+1 = x_I,k + dt y_k``,
-and in region ``i``::
+``z = (outputs, their integral states, exogenous regressors[, lagged torques])``;
+per step ``dt`` the controller is sampled and held (zero-order hold),
+``u_k = -K_I x_I,k - K_f y_k``, the integral advanced by forward Euler
+``x_I,k+1 = x_I,k + dt y_k``, the command passed through the
+:class:`Actuator` (gain, offset, first-order lag, exact for the held command)
+to the torque regressors, and in region ``i``::
 
-    y_{k+1} = A_i phi_k + c_i + w_k,   |w_k| <= residual_bound_i (the larger of the training and validation max),
+    y_{k+1} = A_i phi_k + c_i + w_k,   |w_k| <= residual_bound_i (training, validation, conformance max),
 
-with ``phi_k`` a linear function of ``z_k``. Exogenous regressors (e.g.
+with ``phi_k`` an affine function of ``z_k``. Exogenous regressors (e.g.
 ``vbat``) are time-varying inputs bounded by an interval (by default the
 model's domain box).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -37,6 +41,7 @@ from .errors import SpecificationError
 
 RATE_STATES: tuple[str, ...] = ("p", "q", "r", "p_I", "q_I", "r_I")
 _TAU_AXIS = {"tau_phi": 0, "tau_theta": 1, "tau_psi": 2}
+_TAU_NAMES = ("tau_phi", "tau_theta", "tau_psi")
 _RATE_AXIS = {"p": 0, "q": 1, "r": 2}
 
 
@@ -92,6 +97,133 @@ def rate_loop(J: ArrayLike, gains: RateGains) -> RateLoop:
     return RateLoop(J=inertia, gains=gains, A=A, E=E, coupling=coupling)
 
 
+@dataclass(frozen=True, eq=False)
+class Actuator:
+    """How the rate controller's torque command ``u_k`` becomes the torque the PWA model's regressors see.
+
+    The applied command is ``c_k = G u_k + o`` with ``u_k = -K_I x_I,k - K_f y_k``
+    held over each sample (zero-order hold). With a first-order rotor lag of
+    time constant ``T > 0`` the torque ``s`` follows ``s' = (c - s) / T``; over
+    one sample ``dt``, exactly, with ``a = exp(-dt/T)`` and
+    ``beta = (T/dt)(1 - a)``::
+
+        s_{k+1} = a s_k + (1 - a) c_k          (the lagged torque at t_k)
+        m_k     = beta s_k + (1 - beta) c_k    (its mean over [t_k, t_{k+1}))
+
+    and the model's torque regressors are the interval means ``m_k`` (as
+    :func:`ident.rate_regressors.rate_frame` builds them from a lagged rotor
+    map). With ``T = 0``, ``m_k = c_k``.
+
+    Gain uncertainty (e.g. the battery voltage changing the rotors' gain): the
+    applied gain may be any ``G + D`` with ``|D| <= gain_radius`` elementwise,
+    changing from step to step. The loop then gets one torque error ``e_a``
+    per uncertain torque axis (states ``tau_*_e``) with
+    ``c_k = G u_k + o + e_k``; the reachability step sets ``e_k`` to the box
+    ``|e| <= gain_radius @ max |u|`` over the current reach set (which
+    encloses ``D u_k`` for every admissible ``D``), see
+    :func:`reach.discrete.successor_modes`. Pointwise simulations
+    (:func:`reach.solve.simulate_pwa_loop`) use ``D = 0``.
+
+    Attributes
+    ----------
+    gain
+        ``G`` (3, 3): commanded -> applied torque, axes ``(phi, theta, psi)``.
+    offset
+        ``o`` (3,) [N m]: a constant applied torque error.
+    time_constant
+        ``T`` [s] of the first-order rotor lag; 0 means none.
+    gain_radius
+        ``(3, 3)`` elementwise bound (>= 0) of the gain's uncertainty; zero: the gain is known.
+    """
+
+    gain: np.ndarray = field(default_factory=lambda: np.eye(3))
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    time_constant: float = 0.0
+    gain_radius: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+
+    def __post_init__(self) -> None:
+        G = np.array(self.gain, dtype=float)
+        o = np.array(self.offset, dtype=float)
+        T = float(self.time_constant)
+        if G.shape != (3, 3) or not np.all(np.isfinite(G)):
+            raise SpecificationError(f"actuator gain must be a finite 3x3 matrix, got shape {G.shape}")
+        if o.shape != (3,) or not np.all(np.isfinite(o)):
+            raise SpecificationError(f"actuator offset must be 3 finite numbers, got shape {o.shape}")
+        if not (np.isfinite(T) and T >= 0):
+            raise SpecificationError(f"actuator time_constant must be >= 0 s, got {T}")
+        R = np.array(self.gain_radius, dtype=float)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.any(R < 0):
+            raise SpecificationError("actuator gain_radius must be a finite 3x3 matrix >= 0")
+        for arr in (G, o, R):
+            arr.setflags(write=False)
+        object.__setattr__(self, "gain", G)
+        object.__setattr__(self, "offset", o)
+        object.__setattr__(self, "time_constant", T)
+        object.__setattr__(self, "gain_radius", R)
+
+    @classmethod
+    def from_gain_interval(cls, lo: float, hi: float, offset: ArrayLike = (0.0, 0.0, 0.0),
+                           time_constant: float = 0.0) -> "Actuator":
+        """A scalar gain ``k I`` with ``k`` anywhere in ``[lo, hi]`` (time-varying), e.g. over a battery-voltage range."""
+        if not 0 < lo <= hi:
+            raise SpecificationError(f"gain interval [{lo}, {hi}] must satisfy 0 < lo <= hi")
+        return cls(gain=(lo + hi) / 2 * np.eye(3), offset=offset, time_constant=time_constant,
+                   gain_radius=(hi - lo) / 2 * np.eye(3))
+
+    def lag(self, dt: float) -> tuple[float, float]:
+        """``(a, beta)`` of the sampled lag at sample time ``dt`` (``(0, 0)`` without a lag)."""
+        if self.time_constant == 0.0:
+            return 0.0, 0.0
+        x = dt / self.time_constant
+        one_minus_a = -np.expm1(-x)
+        return float(1.0 - one_minus_a), float(one_minus_a / x)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"gain", "offset", "time_constant"}``, plus ``"gain_radius"`` when the gain is uncertain."""
+        out: dict[str, Any] = {"gain": self.gain.tolist(), "offset": self.offset.tolist(),
+                               "time_constant": self.time_constant}
+        if np.any(self.gain_radius > 0):
+            out["gain_radius"] = self.gain_radius.tolist()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Actuator":
+        """Inverse of :meth:`to_dict` (missing keys take the defaults)."""
+        return cls(gain=data.get("gain", np.eye(3)), offset=data.get("offset", np.zeros(3)),
+                   time_constant=float(data.get("time_constant", 0.0)),
+                   gain_radius=data.get("gain_radius", np.zeros((3, 3))))
+
+    @classmethod
+    def from_motor_gains(cls, motor_gains: ArrayLike, params, thrust: float | None = None,
+                         time_constant: float = 0.0) -> "Actuator":
+        """The actuator of motors whose thrusts are ``k_i`` times what the mixer commands.
+
+        With the allocation ``M`` of :func:`ident.quadrotor.allocation_matrix`
+        (``(F, tau) = M f``), the mixer commands ``f = M^-1 (F, u)`` and the
+        motors give ``k_i f_i``, so ``(F, tau)_applied = W (F, u)`` with
+        ``W = M diag(k) M^-1``: ``G = W[1:, 1:]`` and ``o = W[1:, 0] F``, the
+        torque error of the collective thrust ``F`` (default hover, ``m g``).
+
+        Parameters
+        ----------
+        motor_gains
+            ``(4,)`` true / nominal thrust ratio of motors M1..M4.
+        params
+            A :class:`ident.quadrotor.QuadrotorParams` (geometry, mass).
+        thrust
+            Collective thrust [N] (default ``params.m * params.g``).
+        time_constant
+            Rotor lag [s].
+        """
+        from ident.quadrotor import allocation_matrix
+
+        k = np.asarray(motor_gains, dtype=float).reshape(4)
+        M = allocation_matrix(params)
+        W = M @ np.diag(k) @ np.linalg.inv(M)
+        F = params.m * params.g if thrust is None else float(thrust)
+        return cls(gain=W[1:, 1:], offset=W[1:, 0] * F, time_constant=time_constant)
+
+
 @dataclass(frozen=True)
 class PWALoopMode:
     """One region of the sampled PWA loop: ``z+ = F z + g + [w; v]`` on ``{z : H z <= h}``.
@@ -115,7 +247,9 @@ class PWALoop:
     Attributes
     ----------
     names
-        State names: the outputs, their integral states (``p_I``, ...), the exogenous regressors.
+        State names: the outputs, their integral states (``p_I``, ...), the
+        exogenous regressors, then (with a rotor lag) the lagged torques
+        (``tau_phi_s``, ...).
     dt
         Sample time [s].
     modes
@@ -128,6 +262,20 @@ class PWALoop:
         Bounds of the exogenous regressors.
     regressors
         Regressor names (rows of ``phi_map``).
+    n_out
+        Number of outputs.
+    command_map, command_offset
+        The applied command ``c = command_map @ z + command_offset`` (3 axes).
+    actuator
+        The :class:`Actuator` the loop was built with.
+    n_lag
+        Number of lagged-torque states (0 without a lag).
+    n_err
+        Number of torque-error states ``tau_*_e`` of an uncertain gain (0 when known).
+    raw_command_map, err_gain
+        With an uncertain gain: the controller's command ``u = raw_command_map @ z``
+        and the rows of ``gain_radius`` of the error states, so that
+        ``|e| <= err_gain @ max |u|``; else ``None``.
     """
 
     names: tuple[str, ...]
@@ -141,6 +289,40 @@ class PWALoop:
     exog_hi: np.ndarray
     regressors: tuple[str, ...]
     n_out: int
+    command_map: np.ndarray | None = None
+    command_offset: np.ndarray | None = None
+    actuator: Actuator = field(default_factory=Actuator)
+    n_lag: int = 0
+    n_err: int = 0
+    raw_command_map: np.ndarray | None = None
+    err_gain: np.ndarray | None = None
+
+    @property
+    def exog_slice(self) -> slice:
+        """Where the exogenous regressors sit in the state."""
+        return slice(2 * self.n_out, 2 * self.n_out + self.exog_lo.size)
+
+    @property
+    def err_slice(self) -> slice:
+        """Where the torque-error states of an uncertain gain sit in the state (empty when known)."""
+        start = 2 * self.n_out + self.exog_lo.size
+        return slice(start, start + self.n_err)
+
+    @property
+    def lag_slice(self) -> slice:
+        """Where the lagged-torque states sit in the state (empty without a lag)."""
+        start = 2 * self.n_out + self.exog_lo.size + self.n_err
+        return slice(start, start + self.n_lag)
+
+    @property
+    def lag_axes(self) -> list[int]:
+        """The torque axis (0, 1, 2 for phi, theta, psi) of each lagged-torque state."""
+        return [_TAU_NAMES.index(n[: -len("_s")]) for n in self.names[self.lag_slice]]
+
+    @property
+    def err_axes(self) -> list[int]:
+        """The torque axis of each torque-error state (an uncertain gain)."""
+        return [_TAU_NAMES.index(n[: -len("_e")]) for n in self.names[self.err_slice]]
 
     def step(self, Z: np.ndarray, W: np.ndarray, V: np.ndarray, mode_of) -> np.ndarray:
         """One step for states ``Z`` (rows), residuals ``W`` (rows, per output) and exogenous ``V``.
@@ -156,11 +338,12 @@ class PWALoop:
                 out[sel] = Z[sel] @ mode.F.T + mode.g
         n_out = self.n_out
         out[:, :n_out] += W
-        out[:, 2 * n_out:] = V
+        out[:, self.exog_slice] = V
         return out
 
 
-def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi: ArrayLike | None = None) -> PWALoop:
+def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi: ArrayLike | None = None,
+             actuator: Actuator | None = None) -> PWALoop:
     """Close an identified :class:`ident.pwa.PWAModel` with the sampled rate controller.
 
     Parameters
@@ -173,13 +356,17 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
     exog_lo, exog_hi
         Bounds of the exogenous regressors, in their order in ``model.regressors``
         (default: the model's domain box).
+    actuator
+        How commands become the torque regressors (default: identity, no lag);
+        with a lag the state gets one lagged torque per torque regressor.
 
     Raises
     ------
     SpecificationError
-        If a regressor is lagged, an output is not a body rate, or a torque's
-        axis has no output.
+        If a regressor is lagged, an output is not a body rate, or a torque
+        depends (through the actuator gain) on an axis that has no output.
     """
+    act = actuator or Actuator()
     outputs = tuple(model.outputs)
     for o in outputs:
         if o not in _RATE_AXIS:
@@ -189,30 +376,55 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
     for r in exog:
         if "[-" in r:
             raise SpecificationError(f"PWA regressor {r!r} is lagged; lagged regressors are not supported in verification")
-    names = outputs + tuple(f"{o}_I" for o in outputs) + tuple(exog)
+    torques = [r for r in model.regressors if r in _TAU_AXIS]
+    torque_axes = sorted(_TAU_AXIS[r] for r in torques)
+    lag_axes = torque_axes if act.time_constant > 0 else []
+    err_axes = [a for a in torque_axes if np.any(act.gain_radius[a] > 0)]
+    names = (outputs + tuple(f"{o}_I" for o in outputs) + tuple(exog)
+             + tuple(f"{_TAU_NAMES[a]}_e" for a in err_axes) + tuple(f"{_TAU_NAMES[a]}_s" for a in lag_axes))
     n = len(names)
-    n_reg = len(model.regressors)
+    n_ex = len(exog)
+    err_row = {a: 2 * n_out + n_ex + i for i, a in enumerate(err_axes)}
+    lag_row = {a: 2 * n_out + n_ex + len(err_axes) + i for i, a in enumerate(lag_axes)}
     K_I = np.asarray(gains.K_I, dtype=float)
     K_f = np.asarray(gains.K_f, dtype=float)
+    U = np.zeros((3, n))
+    for axis, rate in enumerate(("p", "q", "r")):
+        if rate in outputs:
+            j = outputs.index(rate)
+            U[axis, j] = -K_f[axis]
+            U[axis, n_out + j] = -K_I[axis]
+    for reg in torques:
+        for b, rate in enumerate(("p", "q", "r")):
+            a = _TAU_AXIS[reg]
+            if (act.gain[a, b] != 0.0 or act.gain_radius[a, b] > 0) and rate not in outputs:
+                raise SpecificationError(f"regressor {reg!r} needs output {rate!r} for its feedback")
+    C = act.gain @ U
+    for a, row in err_row.items():
+        C[a, row] = 1.0
+    c0 = act.offset
+    a_lag, beta = act.lag(model.dt)
+    n_reg = len(model.regressors)
     M = np.zeros((n_reg, n))
+    offset = np.zeros(n_reg)
     for i, reg in enumerate(model.regressors):
         if reg in outputs:
             M[i, outputs.index(reg)] = 1.0
         elif reg in _TAU_AXIS:
             axis = _TAU_AXIS[reg]
-            name = ("p", "q", "r")[axis]
-            if name not in outputs:
-                raise SpecificationError(f"regressor {reg!r} needs output {name!r} for its feedback")
-            j = outputs.index(name)
-            M[i, j] = -K_f[axis]
-            M[i, n_out + j] = -K_I[axis]
+            if lag_axes:
+                M[i] = (1.0 - beta) * C[axis]
+                M[i, lag_row[axis]] += beta
+                offset[i] = (1.0 - beta) * c0[axis]
+            else:
+                M[i] = C[axis]
+                offset[i] = c0[axis]
         else:
             M[i, 2 * n_out + exog.index(reg)] = 1.0
-    offset = np.zeros(n_reg)
     dlo, dhi = np.asarray(model.domain_lo, float), np.asarray(model.domain_hi, float)
     ex_idx = [model.regressors.index(r) for r in exog]
-    elo = dlo[ex_idx] if exog_lo is None else np.asarray(exog_lo, float).reshape(len(exog))
-    ehi = dhi[ex_idx] if exog_hi is None else np.asarray(exog_hi, float).reshape(len(exog))
+    elo = dlo[ex_idx] if exog_lo is None else np.asarray(exog_lo, float).reshape(n_ex)
+    ehi = dhi[ex_idx] if exog_hi is None else np.asarray(exog_hi, float).reshape(n_ex)
     if np.any(elo > ehi):
         raise SpecificationError("exogenous bounds: lo > hi")
     modes = []
@@ -223,15 +435,23 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         g[:n_out] = mode.c + mode.A @ offset
         F[n_out:2 * n_out, n_out:2 * n_out] = np.eye(n_out)
         F[n_out:2 * n_out, :n_out] = model.dt * np.eye(n_out)
+        for axis, row in lag_row.items():
+            F[row] = (1.0 - a_lag) * C[axis]
+            F[row, row] += a_lag
+            g[row] = (1.0 - a_lag) * c0[axis]
         noise_lo = np.zeros(n)
         noise_hi = np.zeros(n)
         noise_lo[:n_out] = -mode.residual_bound
         noise_hi[:n_out] = mode.residual_bound
-        noise_lo[2 * n_out:] = elo
-        noise_hi[2 * n_out:] = ehi
+        noise_lo[2 * n_out:2 * n_out + n_ex] = elo
+        noise_hi[2 * n_out:2 * n_out + n_ex] = ehi
         H = mode.H @ M
         h = mode.h - mode.H @ offset
         modes.append(PWALoopMode(F=F, g=g, H=H, h=h, noise_lo=noise_lo, noise_hi=noise_hi))
+    raw = U if err_axes else None
+    err_gain = act.gain_radius[err_axes] if err_axes else None
+    for arr in (C, c0, U) + (() if err_gain is None else (err_gain,)):
+        arr.setflags(write=False)
     return PWALoop(
         names=names,
         dt=float(model.dt),
@@ -244,4 +464,11 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         exog_hi=ehi,
         regressors=tuple(model.regressors),
         n_out=n_out,
+        command_map=C,
+        command_offset=c0,
+        actuator=act,
+        n_lag=len(lag_axes),
+        n_err=len(err_axes),
+        raw_command_map=raw,
+        err_gain=err_gain,
     )

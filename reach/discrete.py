@@ -10,7 +10,9 @@ split: for each region it meets (an LP on the constrained zonotope
 feasible coefficients (``2 m`` LPs); the pieces' images are aggregated into one zonotope, the mean map applied exactly and the
 modes' differences boxed (:func:`successor`). A set whose regressors leave
 the model's domain box is an error (:class:`reach.errors.ModelDomainError`),
-never cut.
+never cut. With an uncertain actuator gain the torque-error states are reset,
+before and after each step, to the box the current set's commands allow
+(:func:`gain_error_box`).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ def _piece(X: Zonotope, H: np.ndarray, h: np.ndarray, refine: bool) -> Zonotope 
     """
     G = X.generators
     m = G.shape[1]
+    if m == 0:
+        return X if np.all(H @ X.center <= h + 1e-12) else None
     lp = PolyhedronLP(H @ G, h - H @ X.center, -np.ones(m), np.ones(m))
     feasible, _ = lp.feasible()
     if not feasible:
@@ -62,8 +66,41 @@ def _piece(X: Zonotope, H: np.ndarray, h: np.ndarray, refine: bool) -> Zonotope 
     return Zonotope(X.center + G @ xc, G * xr)
 
 
+def gain_error_box(loop: PWALoop, X: Zonotope) -> Zonotope:
+    """``X`` with its torque-error states (an uncertain actuator gain) set to ``|e| <= err_gain @ max |u|``.
+
+    The error states are driven by nothing (their rows of every mode's map
+    are zero) and only their own generators touch them, so they can be
+    replaced: for every ``z`` in ``X`` and every admissible gain error ``D``,
+    ``D u(z)`` lies in the new box, ``u`` the controller's command over ``X``.
+    Without gain uncertainty ``X`` is returned as it is.
+    """
+    if not loop.n_err:
+        return X
+    U = loop.raw_command_map
+    umax = np.abs(U @ X.center) + np.abs(U @ X.generators).sum(axis=1)
+    e = loop.err_gain @ umax
+    rows = np.arange(loop.err_slice.start, loop.err_slice.stop)
+    c = X.center.copy()
+    c[rows] = 0.0
+    G = X.generators.copy()
+    G[rows] = 0.0
+    E = np.zeros((X.dim, rows.size))
+    E[rows, np.arange(rows.size)] = e
+    return Zonotope(c, np.hstack([G, E]))
+
+
 def successor(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) -> tuple[Zonotope, int]:
     """A zonotope enclosing every successor of ``X`` (disturbance included), and the number of modes met.
+
+    See :func:`successor_modes`.
+    """
+    out, met = successor_modes(loop, X, k, refine)
+    return out, len(met)
+
+
+def successor_modes(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) -> tuple[Zonotope, tuple[int, ...]]:
+    """A zonotope enclosing every successor of ``X`` (disturbance included), and the indices of the modes met.
 
     Inside one region the map is exact. Across regions, with ``F``, ``g`` the
     mean of the active modes' maps and ``X_i`` the enclosure of ``X cap R_i``,
@@ -71,10 +108,12 @@ def successor(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) -> tuple
     which lies in ``F X + g`` plus the interval hull, over ``i``, of
     ``(F_i - F) X_i + g_i - g + W_i``.
     """
+    X = gain_error_box(loop, X)
     _check_domain(loop, X, k)
     c, G = X.center, X.generators
     active = []
-    for mode in loop.modes:
+    met = []
+    for i, mode in enumerate(loop.modes):
         HG = np.abs(mode.H @ G).sum(axis=1)
         Hc = mode.H @ c
         if np.any(Hc - HG > mode.h + 1e-12):
@@ -82,6 +121,7 @@ def successor(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) -> tuple
         piece = X if np.all(Hc + HG <= mode.h) else _piece(X, mode.H, mode.h, refine)
         if piece is not None:
             active.append((mode, piece))
+            met.append(i)
     if not active:
         raise ModelDomainError(f"step {k} (t = {k * loop.dt:.6g} s): the reach set meets no region")
     if len(active) == 1:
@@ -100,10 +140,11 @@ def successor(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) -> tuple
             his.append(cen + rad + m.noise_hi)
         lo, hi = np.min(los, axis=0), np.max(his, axis=0)
     out = Zonotope(F @ c + g + (lo + hi) / 2, np.hstack([F @ G, np.diag((hi - lo) / 2)]))
-    return out, len(active)
+    return gain_error_box(loop, out), tuple(met)
 
 
-def _compact(Z: Zonotope, alg: ZonotopePWA) -> Zonotope:
+def compact(Z: Zonotope, alg: ZonotopePWA) -> Zonotope:
+    """``Z`` without zero generators, reduced to order ``alg.max_order`` when above it."""
     G = Z.generators
     G = G[:, np.abs(G).sum(axis=0) > 1e-300]
     Z = Zonotope(Z.center, G)
@@ -132,7 +173,7 @@ def reach_steps(loop: PWALoop, X0: Box, k0: int, n_steps: int, alg: ZonotopePWA)
     for s in range(n_steps):
         X, m = successor(loop, X, k0 + s, alg.refine_pieces)
         met.append(m)
-        X = _compact(X, alg)
+        X = compact(X, alg)
         H = interval_hull(X)
         lo[s + 1], hi[s + 1] = H.lo, H.hi
     return t, lo, hi, X, met

@@ -35,7 +35,7 @@ from ident.control import RateGains, design_rate
 from .algorithms import ZonotopePWA, TaylorZonotope
 from .automaton import check_initial_set, mccormick_automaton, pwa_automaton
 from .continuous import AffineInclusion, GridCachedBounds, flowpipe
-from .controller import PWALoop, RateLoop, pwa_loop, rate_loop
+from .controller import Actuator, PWALoop, RateLoop, pwa_loop, rate_loop
 from .discrete import reach_steps
 from .errors import RelaxationBoxError, SpecificationError
 from .relax import McCormickRelaxation, parse_relax
@@ -435,12 +435,12 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
 
     ``disturbance``: ``"zero"``, ``"random"`` (uniform in each mode's residual
     box and the exogenous box, new each step) or ``"extreme"`` (random corners).
-    States whose regressors leave the domain become NaN.
+    States whose regressors leave the domain become NaN. With an uncertain
+    actuator gain the nominal gain is simulated (torque errors zero).
     """
     rng = rng or np.random.default_rng(0)
     Z = np.array(Z0, dtype=float)
     out = [Z.copy()]
-    n_out = loop.n_out
     for _ in range(n_steps):
         phi = Z @ loop.phi_map.T + loop.phi_offset
         inside = np.all((phi >= loop.domain_lo - 1e-9) & (phi <= loop.domain_hi + 1e-9), axis=1)
@@ -460,8 +460,7 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
         for i, m in enumerate(loop.modes):
             sel = idx == i
             nxt[sel] = Z[sel] @ m.F.T + m.g
-        nxt[:, :n_out] += noise[:, :n_out]
-        nxt[:, 2 * n_out:] = noise[:, 2 * n_out:]
+        nxt += noise
         nxt[~ok] = np.nan
         Z = nxt
         out.append(Z.copy())
@@ -479,6 +478,7 @@ def verify_pwa(
     exog: Mapping[str, tuple[float, float]] | None = None,
     algorithm: ZonotopePWA | None = None,
     controller_name: str = "",
+    actuator: Actuator | None = None,
 ) -> Verdict:
     """Verify the sampled closed loop of an identified PWA model (see :func:`reach.controller.pwa_loop`).
 
@@ -494,6 +494,15 @@ def verify_pwa(
         intersected with ``[-1, 1]``, integral states 0, exogenous over their bounds.
     exog
         Bounds of the exogenous regressors (default: the model's domain box).
+    actuator
+        Gain, offset and rotor lag between the controller's command and the
+        model's torque regressors (:class:`reach.controller.Actuator`; default
+        identity, no lag). With a lag the state gets the lagged torques
+        ``tau_*_s``; their initial set defaults to the interval hull of the
+        applied command ``G u + o`` over the initial set of the other states
+        (the actuator settled at the initial command, with any gain in the
+        actuator's uncertainty); give them in ``x0`` (``"tau_phi_s=a:b"``) to
+        change it.
 
     Raises
     ------
@@ -512,16 +521,28 @@ def verify_pwa(
         dhi = dict(zip(model.regressors, np.asarray(model.domain_hi, float)))
         elo = [exog.get(r, (dlo[r], dhi[r]))[0] for r in names_ex]
         ehi = [exog.get(r, (dlo[r], dhi[r]))[1] for r in names_ex]
-    loop = pwa_loop(model, gains, elo, ehi)
+    loop = pwa_loop(model, gains, elo, ehi, actuator)
     mon = _monitor(monitor, period)
     default = {}
     for i, o in enumerate(loop.names[: loop.n_out]):
         j = list(model.regressors).index(o) if o in model.regressors else None
         lo, hi = (-1.0, 1.0) if j is None else (max(-1.0, model.domain_lo[j]), min(1.0, model.domain_hi[j]))
         default[o] = (lo, hi)
-    for i, e in enumerate(loop.names[2 * loop.n_out:]):
+    for i, e in enumerate(loop.names[loop.exog_slice]):
         default[e] = (float(loop.exog_lo[i]), float(loop.exog_hi[i]))
     X0 = initial_box(loop.names, x0, default)
+    lag = loop.lag_slice
+    if loop.n_lag:
+        axes = loop.lag_axes
+        cen = loop.command_map[axes] @ X0.center + loop.command_offset[axes]
+        rad = np.abs(loop.command_map[axes]) @ X0.radius
+        if loop.n_err:
+            U = loop.raw_command_map
+            err = np.zeros(3)
+            err[loop.err_axes] = loop.err_gain @ (np.abs(U @ X0.center) + np.abs(U) @ X0.radius)
+            rad = rad + err[axes]
+        default.update({n: (float(cen[i] - rad[i]), float(cen[i] + rad[i])) for i, n in enumerate(loop.names[lag])})
+        X0 = initial_box(loop.names, x0, default)
     automaton = pwa_automaton(loop)
     admitted = check_initial_set(automaton, X0)
     n_period = int(round(mon.period / loop.dt))
@@ -536,9 +557,11 @@ def verify_pwa(
         first = 0 if j == 0 else 1
         return (t[first:], t[first:], lo[first:], hi[first:]), interval_hull(end)
 
-    n_ex = len(loop.names) - 2 * loop.n_out
-    known = Box(np.concatenate([np.full(2 * loop.n_out, -np.inf), loop.exog_lo]),
-                np.concatenate([np.full(2 * loop.n_out, np.inf), loop.exog_hi])) if n_ex else None
+    known = None
+    if loop.exog_lo.size:
+        klo, khi = np.full(len(loop.names), -np.inf), np.full(len(loop.names), np.inf)
+        klo[loop.exog_slice], khi[loop.exog_slice] = loop.exog_lo, loop.exog_hi
+        known = Box(klo, khi)
     run = _periodic(step, X0, mon, n_period, horizon_steps, alg.max_periods, alg.widen, alg.widen_abs, loop.names,
                     known)
 
@@ -568,6 +591,9 @@ def verify_pwa(
         "period": mon.period,
         "initial_set": {v: [float(X0.lo[i]), float(X0.hi[i])] for i, v in enumerate(loop.names)},
         "initial_modes": len(admitted),
+        "exogenous_bounds": {n: [float(loop.exog_lo[i]), float(loop.exog_hi[i])]
+                             for i, n in enumerate(loop.names[loop.exog_slice])},
+        "actuator": loop.actuator.to_dict(),
         "algorithm": {"name": "ZonotopePWA", "max_order": alg.max_order, "widen": alg.widen,
                       "max_modes_met_per_step": max(pieces) if pieces else 0},
     }

@@ -1,0 +1,117 @@
+"""Reachset-conformance benchmark: wall time, rounds, bounds and margins of :func:`reach.conformance.check_conformance`.
+
+Prints one table (format kept stable), one row per case:
+
+* ``synthetic-N-xS``: a known 3-mode rate model (slabs of ``p``), ``N`` rows of
+  closed-loop-like flights with uniform noise of ``S`` times the model's bound
+  (``S <= 1``: conformant as given; ``S > 1``: the bounds must grow, towards ``S``);
+* ``logs/sim``: ``models/pwa-rates-sim.json`` replayed on the shipped sample
+  logs ``logs/cf21-*.usd`` (the pipeline's default run);
+* ``nanobench``: ``models/pwa-rates-nanobench.json`` on the NanoBench flights,
+  when ``../shared/data/flights/nanobench`` exists.
+
+Columns: rows, modes, horizon, wall time [s], rounds, worst margin before and
+after, largest bound before and after, checked samples, unchecked samples
+(the replay left the model's domain), conformant.
+
+Run: ``python benchmarks/conformance.py``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+# Run as a script, this file's folder comes first on sys.path and its name would hide the ``reach`` package.
+if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
+    sys.path.pop(0)
+
+import numpy as np  # noqa: E402
+
+from ident.modelio import load_model  # noqa: E402
+from ident.pwa import PWAMode, PWAModel  # noqa: E402
+from ident.rate_regressors import rate_data, rate_design  # noqa: E402
+from ident.readers import read_log  # noqa: E402
+from reach.conformance import check_conformance  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+J = np.array([1.66e-5, 1.66e-5, 2.93e-5])
+DT = 0.01
+BOUND = 2e-3
+
+
+def synthetic_model() -> PWAModel:
+    """Three modes in slabs of ``p``: torque gain +-15 %, small coupling and offsets, residual bound ``BOUND``."""
+    lo = np.array([-4.0, -4.0, -4.0, -6e-3, -6e-3, -6e-3])
+    edges = [-4.0, -0.4, 0.4, 4.0]
+    modes = []
+    for i in range(3):
+        theta = np.zeros((7, 3))
+        theta[:3, :3] = np.eye(3) * (1 - 0.01 * i)
+        theta[0, 1] = 0.002 * (i - 1)
+        theta[3:6, :3] = np.diag((1 + 0.15 * (i - 1)) * DT / J)
+        theta[6] = [1e-3 * (i - 1), -5e-4, 2e-4]
+        H = np.zeros((2, 6))
+        H[0, 0], H[1, 0] = 1.0, -1.0
+        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
+                             residual_max=np.full(3, BOUND), residual_rms=np.full(3, BOUND / 2)))
+    return PWAModel(("p", "q", "r", "tau_phi", "tau_theta", "tau_psi"), ("p", "q", "r"), DT, tuple(modes), lo, -lo)
+
+
+def synthetic_flights(model: PWAModel, noise: float, n: int, seed: int = 0):
+    """Rate feedback plus multisine torques, 4 flights, uniform noise in ``[-noise, noise]``."""
+    rng = np.random.default_rng(seed)
+    X, Y, S = [], [], []
+    per = n // 4
+    t = np.arange(per) * DT
+    for s in range(4):
+        y = rng.uniform(-0.5, 0.5, 3)
+        f, ph = rng.uniform(0.3, 3, (3, 3)), rng.uniform(0, 6, (3, 3))
+        exc = np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None]).sum(axis=2) * J * 30
+        for k in range(per):
+            phi = np.r_[y, -85.0 * J * y + exc[k]]
+            y = model.predict(phi[None])[0] + rng.uniform(-noise, noise, 3)
+            X.append(phi)
+            Y.append(y)
+            S.append(s)
+    return np.array(X), np.array(Y), np.array(S)
+
+
+def cases():
+    model = synthetic_model()
+    for n in (500, 2000, 8000):
+        for scale in (0.95, 2.0):
+            X, Y, S = synthetic_flights(model, scale * BOUND, n)
+            yield f"synthetic-{n}-x{scale:g}", model, (X, Y, S), 50
+    logs = sorted((ROOT / "logs").glob("cf21-*.usd"))
+    sim = ROOT / "models" / "pwa-rates-sim.json"
+    if logs and sim.is_file():
+        data = rate_design(rate_data([read_log(p) for p in logs], time_constant=0.03))
+        for h in (10, 50):
+            yield "logs/sim", load_model(sim), data, h
+    nb = ROOT.parent / "shared" / "data" / "flights" / "nanobench"
+    nbm = ROOT / "models" / "pwa-rates-nanobench.json"
+    if nb.is_dir() and nbm.is_file():
+        data = rate_design(rate_data([read_log(p) for p in sorted(nb.glob("*.csv"))], time_constant=0.03))
+        for h in (10, 50):
+            yield "nanobench", load_model(nbm), data, h
+
+
+def main() -> int:
+    head = (f"{'case':<22} {'rows':>6} {'modes':>5} {'hor':>4} {'time_s':>7} {'rounds':>6} {'margin0':>10} "
+            f"{'margin':>10} {'bound0':>9} {'bound':>9} {'checked':>7} {'uncheck':>7} conformant")
+    print(head)
+    print("-" * len(head))
+    for name, model, (X, Y, S), horizon in cases():
+        t0 = time.perf_counter()
+        res = check_conformance(model, X, Y, S, horizon=horizon)
+        dt = time.perf_counter() - t0
+        print(f"{name:<22} {X.shape[0]:>6} {model.n_modes:>5} {horizon:>4} {dt:>7.2f} {res.rounds:>6} "
+              f"{res.worst_margin_before:>10.3g} {res.worst_margin:>10.3g} {res.bound_before.max():>9.3g} "
+              f"{res.bound_after.max():>9.3g} {res.samples:>7} {res.unchecked:>7} {res.conformant}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
