@@ -134,12 +134,16 @@ class Actuator:
         ``T`` [s] of the first-order rotor lag; 0 means none.
     gain_radius
         ``(3, 3)`` elementwise bound (>= 0) of the gain's uncertainty; zero: the gain is known.
+    offset_radius
+        ``(3,)`` bound (>= 0) of the offset's uncertainty [N m], also time-varying: the
+        error states then satisfy ``|e| <= gain_radius @ max |u| + offset_radius``.
     """
 
     gain: np.ndarray = field(default_factory=lambda: np.eye(3))
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
     time_constant: float = 0.0
     gain_radius: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    offset_radius: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
         G = np.array(self.gain, dtype=float)
@@ -154,12 +158,16 @@ class Actuator:
         R = np.array(self.gain_radius, dtype=float)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.any(R < 0):
             raise SpecificationError("actuator gain_radius must be a finite 3x3 matrix >= 0")
-        for arr in (G, o, R):
+        r = np.array(self.offset_radius, dtype=float)
+        if r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+            raise SpecificationError("actuator offset_radius must be 3 finite numbers >= 0")
+        for arr in (G, o, R, r):
             arr.setflags(write=False)
         object.__setattr__(self, "gain", G)
         object.__setattr__(self, "offset", o)
         object.__setattr__(self, "time_constant", T)
         object.__setattr__(self, "gain_radius", R)
+        object.__setattr__(self, "offset_radius", r)
 
     @classmethod
     def from_gain_interval(cls, lo: float, hi: float, offset: ArrayLike = (0.0, 0.0, 0.0),
@@ -184,6 +192,8 @@ class Actuator:
                                "time_constant": self.time_constant}
         if np.any(self.gain_radius > 0):
             out["gain_radius"] = self.gain_radius.tolist()
+        if np.any(self.offset_radius > 0):
+            out["offset_radius"] = self.offset_radius.tolist()
         return out
 
     @classmethod
@@ -191,7 +201,8 @@ class Actuator:
         """Inverse of :meth:`to_dict` (missing keys take the defaults)."""
         return cls(gain=data.get("gain", np.eye(3)), offset=data.get("offset", np.zeros(3)),
                    time_constant=float(data.get("time_constant", 0.0)),
-                   gain_radius=data.get("gain_radius", np.zeros((3, 3))))
+                   gain_radius=data.get("gain_radius", np.zeros((3, 3))),
+                   offset_radius=data.get("offset_radius", np.zeros(3)))
 
     @classmethod
     def from_motor_gains(cls, motor_gains: ArrayLike, params, thrust: float | None = None,
@@ -272,10 +283,11 @@ class PWALoop:
         Number of lagged-torque states (0 without a lag).
     n_err
         Number of torque-error states ``tau_*_e`` of an uncertain gain (0 when known).
-    raw_command_map, err_gain
-        With an uncertain gain: the controller's command ``u = raw_command_map @ z``
-        and the rows of ``gain_radius`` of the error states, so that
-        ``|e| <= err_gain @ max |u|``; else ``None``.
+    raw_command_map, err_gain, err_offset
+        With an uncertain gain or offset: the controller's command
+        ``u = raw_command_map @ z`` and the rows of ``gain_radius`` and
+        ``offset_radius`` of the error states, so that
+        ``|e| <= err_gain @ max |u| + err_offset`` (:meth:`error_bound`); else ``None``.
     """
 
     names: tuple[str, ...]
@@ -296,6 +308,11 @@ class PWALoop:
     n_err: int = 0
     raw_command_map: np.ndarray | None = None
     err_gain: np.ndarray | None = None
+    err_offset: np.ndarray | None = None
+
+    def error_bound(self, umax: np.ndarray) -> np.ndarray:
+        """Bound of the torque-error states given the bound ``umax`` (3,) of ``|u|`` over a set."""
+        return self.err_gain @ umax + self.err_offset
 
     @property
     def exog_slice(self) -> slice:
@@ -379,7 +396,7 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
     torques = [r for r in model.regressors if r in _TAU_AXIS]
     torque_axes = sorted(_TAU_AXIS[r] for r in torques)
     lag_axes = torque_axes if act.time_constant > 0 else []
-    err_axes = [a for a in torque_axes if np.any(act.gain_radius[a] > 0)]
+    err_axes = [a for a in torque_axes if np.any(act.gain_radius[a] > 0) or act.offset_radius[a] > 0]
     names = (outputs + tuple(f"{o}_I" for o in outputs) + tuple(exog)
              + tuple(f"{_TAU_NAMES[a]}_e" for a in err_axes) + tuple(f"{_TAU_NAMES[a]}_s" for a in lag_axes))
     n = len(names)
@@ -450,7 +467,8 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         modes.append(PWALoopMode(F=F, g=g, H=H, h=h, noise_lo=noise_lo, noise_hi=noise_hi))
     raw = U if err_axes else None
     err_gain = act.gain_radius[err_axes] if err_axes else None
-    for arr in (C, c0, U) + (() if err_gain is None else (err_gain,)):
+    err_offset = act.offset_radius[err_axes] if err_axes else None
+    for arr in (C, c0, U) + (() if err_gain is None else (err_gain, err_offset)):
         arr.setflags(write=False)
     return PWALoop(
         names=names,
@@ -471,4 +489,5 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         n_err=len(err_axes),
         raw_command_map=raw,
         err_gain=err_gain,
+        err_offset=err_offset,
     )

@@ -67,7 +67,7 @@ def _piece(X: Zonotope, H: np.ndarray, h: np.ndarray, refine: bool) -> Zonotope 
 
 
 def gain_error_box(loop: PWALoop, X: Zonotope) -> Zonotope:
-    """``X`` with its torque-error states (an uncertain actuator gain) set to ``|e| <= err_gain @ max |u|``.
+    """``X`` with its torque-error states (an uncertain actuator) set to ``|e| <= err_gain @ max |u| + err_offset``.
 
     The error states are driven by nothing (their rows of every mode's map
     are zero) and only their own generators touch them, so they can be
@@ -79,7 +79,7 @@ def gain_error_box(loop: PWALoop, X: Zonotope) -> Zonotope:
         return X
     U = loop.raw_command_map
     umax = np.abs(U @ X.center) + np.abs(U @ X.generators).sum(axis=1)
-    e = loop.err_gain @ umax
+    e = loop.error_bound(umax)
     rows = np.arange(loop.err_slice.start, loop.err_slice.stop)
     c = X.center.copy()
     c[rows] = 0.0

@@ -539,7 +539,7 @@ def verify_pwa(
         if loop.n_err:
             U = loop.raw_command_map
             err = np.zeros(3)
-            err[loop.err_axes] = loop.err_gain @ (np.abs(U @ X0.center) + np.abs(U) @ X0.radius)
+            err[loop.err_axes] = loop.error_bound(np.abs(U @ X0.center) + np.abs(U) @ X0.radius)
             rad = rad + err[axes]
         default.update({n: (float(cen[i] - rad[i]), float(cen[i] + rad[i])) for i, n in enumerate(loop.names[lag])})
         X0 = initial_box(loop.names, x0, default)

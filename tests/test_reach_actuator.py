@@ -150,7 +150,7 @@ DT_GAIN = 0.01 / 9.036e-6
 
 
 def true_loop(model, act: Actuator, Z0: np.ndarray, n: int, rng, extreme: bool) -> np.ndarray:
-    """Trajectories of the loop with the uncertain gain itself (a new ``G + D`` each step), not its enclosure.
+    """Trajectories of the loop with the uncertain gain and offset themselves (new ones each step), not their enclosure.
 
     ``Z0`` columns: p, q, r, p_I, q_I, r_I, vbat, then the lagged torques when ``act`` has a lag.
     """
@@ -161,7 +161,8 @@ def true_loop(model, act: Actuator, Z0: np.ndarray, n: int, rng, extreme: bool) 
         y, xi, s = Z[:, :3], Z[:, 3:6], Z[:, 7:]
         u = -GAINS.K_I * xi - GAINS.K_f * y
         r = rng.integers(0, 2, (len(Z), 3, 3)) * 2.0 - 1 if extreme else rng.uniform(-1, 1, (len(Z), 3, 3))
-        c = np.einsum("nij,nj->ni", act.gain + act.gain_radius * r, u) + act.offset
+        r_off = rng.integers(0, 2, (len(Z), 3)) * 2.0 - 1 if extreme else rng.uniform(-1, 1, (len(Z), 3))
+        c = np.einsum("nij,nj->ni", act.gain + act.gain_radius * r, u) + act.offset + act.offset_radius * r_off
         m = beta * s + (1 - beta) * c if act.time_constant else c
         phi = np.column_stack([y, m, Z[:, 6]])
         idx = model.mode_of(phi)
@@ -206,3 +207,28 @@ def test_uncertain_gain_encloses_the_true_switching_loop():
     narrow = verify_pwa(model, GAINS, SET2, "bounded", period=0.5,
                         actuator=Actuator(act.gain, OFFSET, 0.03))
     assert v.bounds["p"][0] < narrow.bounds["p"][0] and v.bounds["q"][1] > narrow.bounds["q"][1]
+
+
+def test_uncertain_offset_encloses_the_true_switching_loop():
+    """An offset known only to within offset_radius, changing every step: every trajectory stays inside."""
+    model = rate_pwa(4)
+    base = Actuator.from_gain_interval(0.98, 1.02, OFFSET, time_constant=0.03)
+    act = Actuator(base.gain, base.offset, base.time_constant, base.gain_radius, offset_radius=[3e-6, 3e-6, 2e-6])
+    v = verify_pwa(model, GAINS, SET2, "bounded", period=0.5, actuator=act)
+    assert v.verdict == "proved", v.reason
+    assert np.allclose(v.to_dict()["actuator"]["offset_radius"], [3e-6, 3e-6, 2e-6])
+    names = v.flowpipe.names
+    keep = [i for i, n in enumerate(names) if not n.endswith("_e")]
+    rng = np.random.default_rng(5)
+    X0 = v.initial
+    Z0 = (X0.lo + rng.random((3000, X0.dim)) * (X0.hi - X0.lo))[:, keep]
+    n = int(round(v.flowpipe.t_hi[-1] / model.dt))
+    fp = v.flowpipe
+    rows = np.searchsorted(fp.t_hi, np.arange(n + 1) * model.dt - 1e-12).clip(0, fp.t_hi.size - 1)
+    for extreme in (False, True):
+        Z = true_loop(model, act, Z0, n, rng, extreme)
+        assert np.all((Z >= fp.lo[rows][:, None, keep] - 1e-12) & (Z <= fp.hi[rows][:, None, keep] + 1e-12))
+    known = verify_pwa(model, GAINS, SET2, "bounded", period=0.5, actuator=base)
+    width = {name: d.bounds_last_period["p"][1] - d.bounds_last_period["p"][0] for name, d in
+             (("uncertain", v), ("known", known))}
+    assert width["uncertain"] > width["known"]
