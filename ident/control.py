@@ -43,12 +43,13 @@ class RateGains:
     K_f
         Proportional (feedback) gains [N m s / rad], shape (3,).
     poles
-        The closed-loop poles the gains place (the same for each axis).
+        The closed-loop poles the gains place (the same for each axis): two
+        for the rigid-body loop, three with an actuator lag.
     """
 
     K_I: np.ndarray
     K_f: np.ndarray
-    poles: tuple[complex, complex]
+    poles: tuple[complex, ...]
 
 
 def design_rate(J: ArrayLike, poles: tuple[complex, complex] = PAPER_RATE_POLES) -> RateGains:
@@ -80,7 +81,63 @@ def design_rate(J: ArrayLike, poles: tuple[complex, complex] = PAPER_RATE_POLES)
 # --------------------------------------------------------------------------- outer loops
 
 
-def rate_bandwidth(poles: tuple[complex, complex] = PAPER_RATE_POLES) -> float:
+def lag_limited_bandwidth(time_constant: float, zeta: float = float(np.sqrt(0.5))) -> float:
+    """The fastest dominant pair :func:`design_rate_lagged` places by default [rad/s].
+
+    With the third pole no slower than the pair's real part, ``-1/T + 2 zeta w <= -zeta w``,
+    so ``w <= 1 / (3 zeta T)``; the paper's 20 rad/s caps it.
+    """
+    return float(min(rate_bandwidth(PAPER_RATE_POLES), 1.0 / (3.0 * zeta * time_constant)))
+
+
+def design_rate_lagged(
+    J: ArrayLike, time_constant: float, *, omega: float | None = None, zeta: float = float(np.sqrt(0.5))
+) -> RateGains:
+    """Place the poles of the rate loop of a plant whose torque lags the command.
+
+    With a first-order actuator ``T tau' = u - tau`` the loop of each axis,
+    ``J x' = tau``, ``u = -K_I x_I - K_f x``, ``x_I' = x``, has the
+    characteristic polynomial ``J T s^3 + J s^2 + K_f s + K_I``: the two gains
+    place the dominant pair ``s1,2 = omega (-zeta +- i sqrt(1 - zeta^2))``, and
+    the third pole follows from the sum of the roots, ``s3 = -1/T - (s1 + s2)``.
+    Then ``K_f = J T (s1 s2 + s3 (s1 + s2))`` and ``K_I = -J T s1 s2 s3``. The
+    paper's design (:func:`design_rate`) ignores the lag; with the Crazyflie's
+    ~30 ms rotors its 20 rad/s pair loses most of its damping.
+
+    Parameters
+    ----------
+    J
+        Principal inertias (Jx, Jy, Jz) [kg m^2].
+    time_constant
+        Actuator lag ``T`` [s], > 0.
+    omega
+        Natural frequency of the dominant pair [rad/s]; default
+        :func:`lag_limited_bandwidth` (third pole no slower than the pair).
+    zeta
+        Damping of the dominant pair, in (0, 1).
+
+    Raises
+    ------
+    ValueError
+        If the third pole would not be stable (``omega`` too high for the lag).
+    """
+    if not time_constant > 0:
+        raise ValueError(f"the actuator time constant must be > 0, got {time_constant}")
+    if not 0 < zeta < 1:
+        raise ValueError(f"zeta must be in (0, 1), got {zeta}")
+    w = lag_limited_bandwidth(time_constant, zeta) if omega is None else float(omega)
+    s1 = complex(-zeta * w, w * np.sqrt(1 - zeta**2))
+    s2 = s1.conjugate()
+    s3 = -1.0 / time_constant - (s1 + s2).real
+    if not s3 < 0:
+        raise ValueError(f"omega = {w} rad/s is too fast for a {time_constant} s lag: the third pole is {s3}")
+    inertia = np.asarray(J, dtype=float).reshape(3)
+    pair, total = (s1 * s2).real, (s1 + s2).real
+    return RateGains(K_I=-inertia * time_constant * pair * s3, K_f=inertia * time_constant * (pair + s3 * total),
+                     poles=(s1, s2, complex(s3)))
+
+
+def rate_bandwidth(poles: tuple[complex, ...] = PAPER_RATE_POLES) -> float:
     """Speed of the rate loop: the smallest ``|s|`` of its poles [rad/s] (20 for the paper)."""
     return float(min(abs(complex(p)) for p in poles))
 

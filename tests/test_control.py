@@ -113,3 +113,21 @@ def test_nested_controller_attitude_mode_converges():
     assert F == pytest.approx(0.029 * 9.81 / np.cos(0.3), rel=1e-2)
     with pytest.raises(ValueError):
         ctrl.update(Setpoint("acrobatic"), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), 0.002)
+
+
+def test_lag_aware_design_places_all_three_poles():
+    from ident.control import design_rate_lagged, lag_limited_bandwidth
+
+    J = np.array([1.9e-5, 1.94e-5, 3.26e-5])
+    T = 0.032
+    gains = design_rate_lagged(J, T)
+    w = lag_limited_bandwidth(T)
+    assert w == pytest.approx(1 / (3 * np.sqrt(0.5) * T))
+    for i in range(3):
+        roots = np.sort_complex(np.roots([J[i] * T, J[i], gains.K_f[i], gains.K_I[i]]))
+        np.testing.assert_allclose(roots, np.sort_complex(np.array(gains.poles)), rtol=1e-9)
+    # the dominant pair keeps its damping; the third pole is as fast as the pair's real part
+    s1, _, s3 = gains.poles
+    assert -s1.real / abs(s1) == pytest.approx(np.sqrt(0.5)) and s3.real == pytest.approx(s1.real)
+    with pytest.raises(ValueError, match="too fast"):
+        design_rate_lagged(J, T, omega=30.0)

@@ -25,6 +25,8 @@ SUBCOMMANDS: tuple[str, ...] = (
     "design",
     "simulate",
     "verify",
+    "run",
+    "compare",
 )
 
 

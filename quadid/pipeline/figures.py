@@ -1,0 +1,71 @@
+"""Figures of the run report that no library module draws: in-flight thrust fit, prediction errors."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ident.flightlog import FlightLog
+from ident.rotor import RotorMap
+from ident.rotor_flight import flight_mask
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_flight_thrust(logs: Sequence[FlightLog], rotor: RotorMap, mass: float, path: Path,
+                       rate_hz: float = 100.0) -> None:
+    """Measured total thrust (``-acc_z m``) against the rotor map, and the residuals against PWM and vbat."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), constrained_layout=True)
+    for log in logs:
+        cols = ["acc_z", "pwm_1", "pwm_2", "pwm_3", "pwm_4", "vbat"]
+        if not all(log.has(c) for c in cols):
+            continue
+        frame = log.to_frame(rate_hz, columns=cols)
+        use = flight_mask(frame)
+        pwm = frame[cols[1:5]].to_numpy()
+        vbat = frame["vbat"].to_numpy()
+        model = rotor.thrust(pwm, np.repeat(vbat[:, None], 4, axis=1)).sum(axis=1)
+        measured = -frame["acc_z"].to_numpy() * mass
+        t = (frame.index.to_numpy() - frame.index[0]) * 1e-9
+        name = Path(log.meta.source).name
+        axes[0].plot(t, measured * 1e3, lw=0.5, label=f"{name} measured")
+        axes[0].plot(t, model * 1e3, lw=0.8, label=f"{name} rotor map")
+        res = (measured - model)[use] / 9.80665 * 1e3
+        axes[1].scatter(pwm.mean(axis=1)[use], res, s=2)
+        axes[2].scatter(vbat[use], res, s=2)
+    axes[0].set(xlabel="t [s]", ylabel="total thrust [mN]", title="thrust: -acc_z m vs rotor map (unlagged)")
+    axes[0].legend(fontsize=6)
+    axes[1].set(xlabel="mean PWM [count]", ylabel="residual [g]", title="residual vs PWM (airborne)")
+    axes[2].set(xlabel="vbat [V]", ylabel="residual [g]", title="residual vs battery voltage")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_prediction_errors(errors: Mapping[str, Any], outputs: Sequence[str], dt: float, path: Path) -> None:
+    """RMS open-loop prediction error against the prediction horizon, PWA vs linear hover model."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(outputs), figsize=(4.2 * len(outputs), 3.4), constrained_layout=True)
+    for name, style in (("pwa", "-"), ("linear_hover", "--")):
+        rms = np.asarray(errors[name]["rms_by_horizon"])
+        steps = (np.arange(rms.shape[0]) + 1) * dt
+        for i, ax in enumerate(axes):
+            ax.semilogy(steps, rms[:, i], style, label=name.replace("_", " "))
+    for ax, o in zip(axes, outputs):
+        ax.set(xlabel="horizon [s]", ylabel=f"RMS error of {o} [rad/s]")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,473 @@
+"""``quadid run``: flight logs -> rotor map -> vehicle -> PWA rate model -> conformance -> verdicts -> report.
+
+Steps (each a folder of the run directory, see :mod:`quadid.pipeline.store`):
+
+``rotor``
+    The base rotor map: fitted on thrust-stand tables when given, else the
+    Crazyflie 2.1 firmware's published map (the one its controller inverts).
+``ingest``
+    Per log, in parallel (one worker per log): canonical Parquet export and the
+    in-flight rotor fit (thrust gains, lag, m/J).
+``vehicle``
+    The per-log fits pooled: identified inertias, thrust gains, actuator lag
+    and gain; the refined rotor map (:mod:`quadid.pipeline.vehicle`).
+``rates``
+    The PWA model of the rate dynamics, with residual bounds; one-step and
+    50-step prediction errors against the linear hover model on held-back flights.
+``conformance``
+    Every measured rate trajectory replayed through the model's reachability
+    analysis; disturbance bounds grown until every sample is inside.
+``verify``
+    The same monitors on the paper's model, the nominal model of the logged
+    vehicle, and the refined model with the controller as flown and re-designed
+    for the identified inertias, over the battery voltages the logs saw.
+``report``
+    ``report.html`` and its PNGs.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import pickle
+import re
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ident.control import RateGains, design_rate, design_rate_lagged
+from ident.errors import FitError, IdentError
+from ident.modelio import file_sha256, load_model, make_provenance, package_version, save_model
+from ident.quadrotor import QuadrotorParams, allocation_matrix
+from ident.readers import read_log
+from ident.pwa_plot import plot_pwa_fit
+from ident.rotor import published_map
+from ident.rotor_fit import fit_rotor_stand, plot_rotor_fit
+from ident.thrust_stand import read_thrust_stand
+from reach.conformance import check_conformance
+from reach.errors import ReachError
+from reach.plot import plot_flowpipe
+from reach.solve import Verdict, verify_nominal, verify_pwa
+
+from . import rates
+from .figures import plot_flight_thrust, plot_prediction_errors
+from .logwork import LogWork, process_log
+from .report import render_report
+from .store import RunStore, StepResult
+from .vehicle import THRUST_SPAN, battery_actuator, identify_vehicle
+
+#: The base rotor map when no thrust-stand table is given.
+DEFAULT_BASE_MAP = "firmware_cf21_legacy"
+#: The paper's second initial set (rates in rad/s), used for every verdict.
+DEFAULT_X0 = "p=0.5:0.7,q=-0.8:-0.6,r=0.7:0.9"
+DEFAULT_MONITORS = ("bounded", "target:p=-0.3:0.3,q=-0.3:0.3,r=-0.3:0.3")
+STEPS = ("rotor", "ingest", "vehicle", "rates", "conformance", "verify", "report")
+#: Replay horizon of the conformance check [samples] (0.1 s at 100 Hz): an open-loop replay of
+#: the rate dynamics integrates the disturbance bound, so longer windows leave the model's domain.
+CONFORMANCE_HORIZON = 10
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Options of :func:`run_pipeline` (see ``quadid run --help``)."""
+
+    logs: tuple[str, ...]
+    out: Path
+    thrust_stand: tuple[str, ...] = ()
+    nominal: str = "models/crazyflie21-nominal.json"
+    paper: str = "models/crazyflie1-paper.json"
+    validate: tuple[str, ...] = ()
+    resume: bool = False
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    modes: str | int = "auto"
+    x0: str = DEFAULT_X0
+    monitors: tuple[str, ...] = DEFAULT_MONITORS
+    period: float = 1.0
+    seed: int = 0
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()
+
+
+def _log_names(paths: Sequence[str]) -> list[str]:
+    names = [Path(p).name for p in paths]
+    return [n if names.count(n) == 1 else f"{i:02d}-{n}" for i, n in enumerate(names)]
+
+
+class _Pipeline:
+    """One run: options, the step store, and what the steps produced so far."""
+
+    def __init__(self, opts: RunOptions, tick: Callable[[str], None]) -> None:
+        self.opts = opts
+        self.store = RunStore(opts.out, resume=opts.resume)
+        self.tick = tick
+        self.hashes = {p: file_sha256(p) for p in (*opts.logs, *opts.validate, *opts.thrust_stand)}
+        self.nominal: QuadrotorParams = self._quadrotor(opts.nominal)
+        self.paper: QuadrotorParams = self._quadrotor(opts.paper)
+        self.steps: list[StepResult] = []
+
+    @staticmethod
+    def _quadrotor(path: str) -> QuadrotorParams:
+        model = load_model(path)
+        if not isinstance(model, QuadrotorParams):
+            raise IdentError(f"{path}: not a quadrotor model file")
+        return model
+
+    def _step(self, name: str, options: dict, inputs: dict, work: Callable[[Path], dict]) -> StepResult:
+        self.tick(name)
+        result = self.store.run(name, options, inputs, work)
+        self.steps.append(result)
+        return result
+
+    def _provenance(self, inputs: Sequence[str], options: dict) -> dict:
+        return make_provenance(input_sha256={p: self.hashes[p] for p in inputs}, options=options)
+
+    # -- steps ------------------------------------------------------------------------------
+
+    def rotor(self) -> StepResult:
+        stand = self.opts.thrust_stand
+
+        def work(folder: Path) -> dict:
+            if not stand:
+                base = published_map(DEFAULT_BASE_MAP)
+                save_model(base, folder / "rotor-base.json", self._provenance([], {"published": DEFAULT_BASE_MAP}))
+                return {"source": f"published: {DEFAULT_BASE_MAP}", "model": "rotor-base.json", "plot": None,
+                        "family": base.family}
+            tables = [read_thrust_stand(p) for p in stand]
+            fit = fit_rotor_stand(tables)
+            save_model(fit.map, folder / "rotor-base.json", self._provenance(stand, {"family": "auto"}))
+            plot_rotor_fit(fit, tables, str(folder / "rotor-fit.png"))
+            res = fit.map.residual
+            return {"source": "thrust stand", "model": "rotor-base.json", "plot": "rotor-fit.png",
+                    "family": fit.map.family, "train_rmse_g": res.train_rms_g,
+                    "validation_rmse_g": res.validation_rms_g, "validation_max_g": res.validation_max_g,
+                    "families": [s.to_dict() for s in fit.scores]}
+
+        return self._step("rotor", {"stand": list(stand)}, {p: self.hashes[p] for p in stand}, work)
+
+    def ingest(self, base_step: StepResult) -> tuple[StepResult, list[LogWork]]:
+        base = load_model(base_step.folder / "rotor-base.json")
+        paths = list(dict.fromkeys((*self.opts.logs, *self.opts.validate)))
+        names = _log_names(paths)
+
+        def work(folder: Path) -> dict:
+            jobs = [(p, str(folder / n), base, self.nominal.m, self.nominal.arm, self.nominal.config)
+                    for p, n in zip(paths, names)]
+            workers = max(1, min(self.opts.workers, len(jobs)))
+            if workers == 1:
+                done = [process_log(*job) for job in jobs]
+            else:
+                with ProcessPoolExecutor(max_workers=workers) as pool:
+                    done = list(pool.map(process_log, *zip(*jobs)))
+            with open(folder / "work.pkl", "wb") as fh:
+                pickle.dump(done, fh)
+            return {
+                "workers": workers,
+                "logs": [{"path": w.path, "parquet": w.parquet, "summary": w.summary,
+                          "flight_fit": None if w.flight_fit is None else w.flight_fit.to_dict(),
+                          "flight_fit_error": w.flight_fit_error, "peak_rss_mb": w.peak_rss_mb} for w in done],
+            }
+
+        inputs = {p: self.hashes[p] for p in paths} | {"base": base_step.key}
+        step = self._step("ingest", {"nominal": self.nominal.to_dict()}, inputs, work)
+        with open(step.folder / "work.pkl", "rb") as fh:
+            return step, pickle.load(fh)
+
+    def vehicle(self, base_step: StepResult, ingest_step: StepResult, works: list[LogWork]) -> StepResult:
+        base = load_model(base_step.folder / "rotor-base.json")
+        fits = [w.flight_fit for w in works if w.flight_fit is not None]
+
+        def work(folder: Path) -> dict:
+            if not fits:
+                raise FitError("no log supports an in-flight rotor fit: "
+                               + "; ".join(f"{w.path}: {w.flight_fit_error}" for w in works))
+            vehicle = identify_vehicle(fits, self.nominal, base)
+            prov = self._provenance([w.path for w in works], {"step": "vehicle"})
+            save_model(vehicle.params, folder / "quadrotor-identified.json", prov)
+            save_model(vehicle.rotor, folder / "rotor-refined.json", prov)
+            return {**vehicle.to_dict(self.nominal), "model": "quadrotor-identified.json",
+                    "rotor_model": "rotor-refined.json"}
+
+        return self._step("vehicle", {}, {"ingest": ingest_step.key, "base": base_step.key}, work)
+
+    def _split(self) -> tuple[list[str], list[str]]:
+        logs = list(self.opts.logs)
+        if self.opts.validate:
+            return logs, list(self.opts.validate)
+        return (logs[:-1], logs[-1:]) if len(logs) > 1 else (logs, [])
+
+    def rate_model(self, vehicle_step: StepResult) -> tuple[StepResult, dict]:
+        params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
+        rotor = load_model(vehicle_step.folder / "rotor-refined.json")
+        lag = vehicle_step.result["actuator_time_constant_s"]
+        train_paths, val_paths = self._split()
+        train_logs, val_logs = [read_log(p) for p in train_paths], [read_log(p) for p in val_paths]
+
+        skipped: list[dict[str, str]] = []
+
+        def stack(logs: Sequence, offset: int) -> rates.RateDesign | None:
+            designs = []
+            for log in logs:
+                try:
+                    d = rates.design([log], rotor, params, lag, offset)
+                except FitError as exc:
+                    skipped.append({"path": log.meta.source, "reason": str(exc)})
+                    continue
+                designs.append(d)
+                offset = int(d.segment.max()) + 1
+            return rates.RateDesign.stack(designs) if designs else None
+
+        train = stack(train_logs, 0)
+        val = stack(val_logs, 0 if train is None else int(train.segment.max()) + 1)
+
+        def work(folder: Path) -> dict:
+            if train is None:
+                raise FitError("no training log has airborne rate data: " + json.dumps(skipped))
+            fit, selection = rates.fit_rates(train, val, modes=self.opts.modes, seed=self.opts.seed)
+            save_model(fit.model, folder / "pwa-rates.json",
+                       self._provenance(train_paths + val_paths,
+                                        {"regressors": list(rates.REGRESSORS), "rotor_lag_s": lag,
+                                         "modes": self.opts.modes, "seed": self.opts.seed}))
+            hover = rates.hover_model(self.nominal, train)
+            errors = rates.prediction_errors(fit.model, hover, val or train)
+            plot_pwa_fit(fit, train.X, train.Y, folder / "pwa-fit.png")
+            plot_prediction_errors(errors, fit.model.outputs, fit.model.dt, folder / "prediction-errors.png")
+            return {
+                "model": "pwa-rates.json", "plot": "pwa-fit.png", "errors_plot": "prediction-errors.png",
+                "modes": fit.n_modes, "parameter_sets": fit.n_parameter_sets, "mode_selection": selection,
+                "train_fit_pct": np.asarray(fit.train_fit_pct).tolist(),
+                "validation_fit_pct": None if fit.validation_fit_pct is None
+                else np.asarray(fit.validation_fit_pct).tolist(),
+                "fit_time_s": fit.fit_time_s, "errors_on": "validation" if val is not None else "training",
+                "errors": {k: {kk: vv for kk, vv in v.items() if kk != "rms_by_horizon"} for k, v in errors.items()},
+                "regressors": list(rates.REGRESSORS), "outputs": list(fit.model.outputs),
+                "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped,
+                "residual_bound": [m.residual_bound.tolist() for m in fit.model.modes],
+                "vbat_range": list(train.vbat_range if val is None else
+                                   (min(train.vbat_range[0], val.vbat_range[0]),
+                                    max(train.vbat_range[1], val.vbat_range[1]))),
+            }
+
+        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed},
+                          {"vehicle": vehicle_step.key} | {p: self.hashes[p] for p in train_paths + val_paths},
+                          work)
+        return step, {"train": train, "validation": val}
+
+    def conformance(self, rates_step: StepResult, data: dict) -> StepResult:
+        model = load_model(rates_step.folder / "pwa-rates.json")
+        rows = rates.RateDesign.stack([d for d in (data["train"], data["validation"]) if d is not None])
+
+        def work(folder: Path) -> dict:
+            result = check_conformance(model, rows.X, rows.Y, rows.segment, horizon=CONFORMANCE_HORIZON)
+            save_model(result.model, folder / "pwa-refined.json",
+                       self._provenance(list(self.opts.logs) + list(self.opts.validate),
+                                        {"step": "conformance", "horizon": CONFORMANCE_HORIZON}))
+            return {**result.to_dict(), "model": "pwa-refined.json", "vbat_range": list(rows.vbat_range)}
+
+        return self._step("conformance", {"horizon": CONFORMANCE_HORIZON}, {"rates": rates_step.key}, work)
+
+    def verify(self, vehicle_step: StepResult, conf_step: StepResult) -> StepResult:
+        identified = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
+        refined = load_model(conf_step.folder / "pwa-refined.json")
+        vbat = tuple(conf_step.result["vbat_range"])
+        lag = vehicle_step.result["actuator_time_constant_s"]
+        actuator = battery_actuator(load_model(vehicle_step.folder / "rotor-refined.json"),
+                                    published_map(DEFAULT_BASE_MAP), identified, vbat, lag)
+        flown = design_rate(self.nominal.J)
+        redesigned = design_rate_lagged(identified.J, lag)
+        opts = self.opts
+        loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None]] = [
+            (f"paper model ({self.paper.name})", "paper gains (pole placement on its J)",
+             lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None),
+            (f"nominal model ({self.nominal.name})", "gains placed on the nominal J",
+             lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None),
+            ("refined PWA model (identified)", "as flown: gains placed on the nominal J",
+             lambda mon: _within_span(verify_pwa(refined, flown, opts.x0, mon, opts.period, actuator=actuator,
+                                                 controller_name="nominal J"), flown, identified), vbat),
+            ("refined PWA model (identified)", "re-designed: poles placed on the identified J and lag",
+             lambda mon: _within_span(verify_pwa(refined, redesigned, opts.x0, mon, opts.period,
+                                                 actuator=actuator, controller_name="identified J"),
+                                      redesigned, identified), vbat),
+        ]
+
+        def work(folder: Path) -> dict:
+            verdicts = []
+            for model_name, controller, analyse, vrange in loops:
+                for monitor in opts.monitors:
+                    slug = f"{len(verdicts):02d}-" + _slug(f"{model_name}-{controller}-{monitor}")[:60]
+                    start = time.perf_counter()
+                    entry = {"model": model_name, "controller": controller, "monitor": monitor,
+                             "vbat_range": list(vrange) if vrange else None}
+                    try:
+                        verdict = analyse(monitor)
+                    except ReachError as exc:
+                        entry.update({"verdict": "unknown", "reason": f"analysis stopped: {exc}",
+                                      "time_s": time.perf_counter() - start, "symbolic_states": 0,
+                                      "bounds": {}, "flowpipe": None, "plot": None})
+                        verdicts.append(entry)
+                        continue
+                    verdict.flowpipe.write_csv(folder / f"{slug}.csv")
+                    plot_flowpipe(verdict.flowpipe, folder / f"{slug}.png",
+                                  title=f"{model_name}, {controller}, {monitor}: {verdict.verdict}")
+                    doc = verdict.to_dict()
+                    entry.update({k: doc[k] for k in ("verdict", "reason", "time_s", "symbolic_states",
+                                                      "fixpoint_index", "bounds", "bounds_last_period",
+                                                      "witness")})
+                    entry.update({"flowpipe": f"{slug}.csv", "plot": f"{slug}.png"})
+                    verdicts.append(entry)
+            (folder / "verdicts.json").write_text(json.dumps(verdicts, indent=2, default=str) + "\n")
+            return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
+                    "gains_flown": {"K_I": flown.K_I.tolist(), "K_f": flown.K_f.tolist()},
+                    "gains_redesigned": {"K_I": redesigned.K_I.tolist(), "K_f": redesigned.K_f.tolist(),
+                                         "poles": [[p.real, p.imag] for p in redesigned.poles]},
+                    "actuator": actuator.to_dict(), "vbat_range": list(vbat)}
+
+        options = {"x0": opts.x0, "monitors": list(opts.monitors), "period": opts.period,
+                   "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict()}
+        return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
+
+
+def _within_span(verdict: Verdict, gains: RateGains, params: QuadrotorParams) -> Verdict:
+    """Downgrade ``proved`` to ``unknown`` when the commands in the flowpipe leave the actuator model's span.
+
+    :func:`quadid.pipeline.vehicle.battery_actuator` encloses the rotors' slopes
+    for per-motor thrust commands within ``THRUST_SPAN`` of hover; a reach set
+    whose controller commands exceed that relies on a bound that was not checked.
+    """
+    if verdict.verdict != "proved":
+        return verdict
+    b = verdict.flowpipe.bounds()
+    umax = np.array([gains.K_f[i] * max(map(abs, b[x])) + gains.K_I[i] * max(map(abs, b[f"{x}_I"]))
+                     for i, x in enumerate("pqr")])
+    per_motor = np.abs(np.linalg.inv(allocation_matrix(params))[:, 1:]) @ umax
+    limit = THRUST_SPAN * params.m * params.g / 4
+    if per_motor.max() <= limit:
+        return verdict
+    return replace(verdict, verdict="unknown",
+                   reason=f"{verdict.reason}; but the commands reach {per_motor.max() * 1e3:.1f} mN per motor "
+                          f"off hover, beyond the {limit * 1e3:.1f} mN the actuator model encloses")
+
+
+def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: None) -> dict[str, Any]:
+    """Run every step (reusing finished ones with ``opts.resume``) and write ``run.json`` and the report.
+
+    Parameters
+    ----------
+    opts
+        What to run on and how.
+    tick
+        Called with each step's name as it starts (progress display).
+
+    Returns
+    -------
+    dict
+        The run document (also written to ``<out>/run.json``).
+    """
+    if not opts.logs:
+        raise IdentError("no flight logs given")
+    started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    t0 = time.perf_counter()
+    pipe = _Pipeline(opts, tick)
+    base = pipe.rotor()
+    ingest, works = pipe.ingest(base)
+    vehicle = pipe.vehicle(base, ingest, works)
+    rates_step, data = pipe.rate_model(vehicle)
+    conf = pipe.conformance(rates_step, data)
+    verify = pipe.verify(vehicle, conf)
+    tick("report")
+    doc = {
+        "run": {"id": opts.out.name, "out": str(opts.out), "started_utc": started,
+                "package_version": package_version(), "nominal": opts.nominal, "paper": opts.paper,
+                "inputs": [{"path": p, "sha256": h} for p, h in pipe.hashes.items()],
+                "options": {"modes": opts.modes, "x0": opts.x0, "monitors": list(opts.monitors),
+                            "period": opts.period, "seed": opts.seed, "workers": opts.workers}},
+        "steps": [{"name": s.name, "folder": s.folder.name, "seconds": s.seconds, "reused": s.reused}
+                  for s in pipe.steps],
+        "rotor": base.result,
+        "logs": ingest.result["logs"],
+        "vehicle": vehicle.result,
+        "rates": rates_step.result,
+        "conformance": conf.result,
+        "verify": verify.result,
+    }
+    doc["run"]["analysis_s"] = time.perf_counter() - t0
+    report_start = time.perf_counter()
+    _report(doc, opts.out)
+    doc["steps"].append({"name": "report", "folder": ".", "seconds": time.perf_counter() - report_start,
+                         "reused": False})
+    doc["run"]["total_s"] = time.perf_counter() - t0
+    doc["report"] = "report.html"
+    (opts.out / "run.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    return doc
+
+
+def _num(x: float | None) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def _report(doc: dict[str, Any], out: Path) -> None:
+    """Render ``report.html`` from a run document (figures are in the step folders)."""
+    logs = [entry for entry in (w.get("summary") for w in doc["logs"]) if entry]
+    mass = doc["vehicle"]["mass_kg"]
+    fig = out / "vehicle" / "flight-thrust.png"
+    if not fig.exists():
+        plot_flight_thrust([read_log(e["path"]) for e in logs], load_model(out / "vehicle" / "rotor-refined.json"),
+                           mass, fig)
+    r, v, c = doc["rates"], doc["vehicle"], doc["conformance"]
+    sections = [
+        {"title": "Rotor map",
+         "text": f"Base map: {doc['rotor']['source']} ({doc['rotor']['family']}). In flight, per-motor gains over "
+                 "it, the actuator lag and the inertias were identified with the nominal mass.",
+         "tables": [{"header": ["motor", "thrust gain", "95 % interval"],
+                     "rows": [[i + 1, g["value"], f"[{g['ci95'][0]:.4f}, {g['ci95'][1]:.4f}]"]
+                              for i, g in enumerate(v["thrust_gains"])]}],
+         "images": ([{"src": f"rotor/{doc['rotor']['plot']}", "alt": "thrust-stand fit"}] if doc["rotor"]["plot"]
+                    else []) + [{"src": "vehicle/flight-thrust.png", "alt": "in-flight thrust fit and residuals"}]},
+        {"title": "Identified vehicle",
+         "text": f"Pooled from {v['logs_pooled']} log(s); actuator time constant "
+                 f"{v['actuator_time_constant_s'] * 1e3:.1f} ms. Not identified: {'; '.join(v['not_identified'])}.",
+         "tables": [{"header": ["axis", "J identified [kg m^2]", "95 % interval", "J nominal", "ratio"],
+                     "rows": [[ax, v["J"][i], f"[{v['J_ci95'][i][0]:.4g}, {v['J_ci95'][i][1]:.4g}]",
+                               v["J_nominal"][i], v["J_ratio_to_nominal"][i]] for i, ax in enumerate("xyz")]}],
+         "images": []},
+        {"title": "PWA rate model",
+         "text": f"{r['modes']} mode(s), {r['parameter_sets']} parameter set(s); regressors "
+                 f"{', '.join(r['regressors'])}; trained on {', '.join(r['train_logs'])}; errors on "
+                 f"{r['errors_on']} data ({', '.join(r['validation_logs']) or 'training logs'}).",
+         "tables": [{"header": ["model", "one-step RMS p, q, r [rad/s]", "50-step RMS p, q, r [rad/s]"],
+                     "rows": [[name, ", ".join(f"{x:.4g}" for x in e["one_step_rms"]),
+                               ", ".join(f"{x:.4g}" for x in e["50_step_rms"])]
+                              for name, e in r["errors"].items()]}],
+         "images": [{"src": f"rates/{r['plot']}", "alt": "PWA regions and fit"},
+                    {"src": f"rates/{r['errors_plot']}", "alt": "prediction error vs horizon"}]},
+        {"title": "Conformance",
+         "text": f"{c['windows']} windows of {c['horizon']} samples replayed through the model's reachability "
+                 f"analysis from their measured initial states, with the measured torques: {c['samples']} samples "
+                 f"checked, {c['unchecked']} not checkable (the replay left the model's domain; coverage "
+                 f"{100 * c['coverage']:.0f} %). Worst margin {_num(c['worst_margin_before'])} rad/s before and "
+                 f"{_num(c['worst_margin'])} rad/s after growing the disturbance bounds ({c['rounds']} rounds): "
+                 f"{'conformant' if c['conformant'] else 'NOT conformant on every sample'}. Battery voltages of "
+                 f"these rows: {c['vbat_range'][0]:.3f} to {c['vbat_range'][1]:.3f} V.",
+         "tables": [{"header": ["mode", "bound before p, q, r [rad/s]", "bound after p, q, r [rad/s]"],
+                     "rows": [[i, ", ".join(f"{x:.4g}" for x in b), ", ".join(f"{x:.4g}" for x in a)]
+                              for i, (b, a) in enumerate(zip(c["bound_before"], c["bound_after"]))]}],
+         "images": []},
+    ]
+    verdicts = doc["verify"]["verdicts"]
+    document = {
+        "run": doc["run"],
+        "verdicts": verdicts,
+        "verdict_plots": [{"src": f"verify/{x['plot']}", "alt": f"{x['model']}, {x['controller']}"}
+                          for x in verdicts if x.get("plot") and x["monitor"] == doc["run"]["options"]["monitors"][0]],
+        "logs": logs,
+        "sections": sections,
+        "steps": doc["steps"],
+    }
+    render_report(document, out)

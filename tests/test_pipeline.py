@@ -1,0 +1,153 @@
+"""``quadid run`` end to end on the shipped simulated flights, whose truth is known."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ident.modelio import load_model
+from ident.readers import read_log
+from ident.sim import simulate_flight, write_flight
+from quadid.cli import main
+from quadid.pipeline import rates
+from reach.conformance import check_conformance
+
+REPO = Path(__file__).resolve().parents[1]
+LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.csv", "logs/cf21-multisine.usd")
+
+
+def _truth(name: str) -> dict:
+    return json.loads((REPO / name).with_suffix(".truth.json").read_text())["vehicle"]
+
+
+def _sample_vehicle():
+    spec = importlib.util.spec_from_file_location("make_samples", REPO / "logs" / "make_samples.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.sample_vehicle()
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "r1"
+    args = ["run", *(str(REPO / p) for p in LOGS), "--out", str(out), "--json",
+            "--nominal", str(REPO / "models/crazyflie21-nominal.json"),
+            "--paper", str(REPO / "models/crazyflie1-paper.json")]
+    assert main(args) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def doc(run_dir: Path) -> dict:
+    return json.loads((run_dir / "run.json").read_text())
+
+
+def test_run_folder_holds_every_artifact(run_dir: Path, doc: dict) -> None:
+    for name in ("run.json", "report.html", "rotor/rotor-base.json", "vehicle/quadrotor-identified.json",
+                 "vehicle/rotor-refined.json", "rates/pwa-rates.json", "conformance/pwa-refined.json",
+                 "verify/verdicts.json"):
+        assert (run_dir / name).is_file(), name
+    for log in doc["logs"]:
+        assert (run_dir / "ingest" / log["parquet"] / "meta.json").is_file()
+    for name in ("rotor-base.json", "quadrotor-identified.json", "pwa-refined.json"):
+        path = next(run_dir.rglob(name))
+        prov = json.loads(path.read_text())["provenance"]
+        assert prov["package_version"] and "inputs" in prov
+    assert [s["name"] for s in doc["steps"]] == ["rotor", "ingest", "vehicle", "rates", "conformance",
+                                                 "verify", "report"]
+
+
+def test_identified_inertia_matches_the_truth(doc: dict) -> None:
+    truth = _truth(LOGS[0])["params"]
+    J_true = np.array([truth["Jx"], truth["Jy"], truth["Jz"]])
+    v = doc["vehicle"]
+    J = np.array(v["J"])
+    np.testing.assert_allclose(J, J_true, rtol=0.08)
+    # the deck's inertia change is seen: the identified model is not the nominal one
+    assert np.all(np.array(v["J_ratio_to_nominal"]) > 1.05)
+    motors = _truth(LOGS[0])["motors"]
+    gains = np.array([g["value"] for g in v["thrust_gains"]])
+    np.testing.assert_allclose(gains, [m["thrust_scale"] for m in motors], rtol=0.03)
+    true_lag = np.mean([m["time_constant"] for m in motors])
+    assert v["actuator_time_constant_s"] == pytest.approx(true_lag, rel=0.35)
+
+
+def test_pwa_predicts_better_than_linear_hover_and_conforms(doc: dict) -> None:
+    errors = doc["rates"]["errors"]
+    assert doc["rates"]["errors_on"] == "validation"
+    for key in ("one_step_rms", "50_step_rms"):
+        assert np.all(np.array(errors["pwa"][key]) < np.array(errors["linear_hover"][key]))
+    conf = doc["conformance"]
+    assert conf["worst_margin"] >= 0.0 and conf["samples"] > 1000
+    assert np.all(np.array(conf["bound_after"]) >= np.array(conf["bound_before"]))
+
+
+def test_conformance_holds_on_a_held_back_flight(run_dir: Path, tmp_path: Path) -> None:
+    """A new flight of the same vehicle, never seen by the pipeline, lies inside the refined model's reach sets."""
+    vehicle = replace(_sample_vehicle(), initial_soc=0.75)
+    flight = simulate_flight("rate-steps", vehicle, seed=11, duration=8.0)
+    path = write_flight(flight, tmp_path / "held-back.usd", "usd", variables="ident")[0]
+    refined = load_model(run_dir / "conformance" / "pwa-refined.json")
+    params = load_model(run_dir / "vehicle" / "quadrotor-identified.json")
+    rotor = load_model(run_dir / "vehicle" / "rotor-refined.json")
+    lag = json.loads((run_dir / "run.json").read_text())["vehicle"]["actuator_time_constant_s"]
+    data = rates.design([read_log(path)], rotor, params, lag)
+    result = check_conformance(refined, data.X, data.Y, data.segment, horizon=rates.HORIZON)
+    assert result.samples > 300
+    assert result.worst_margin_before >= 0.0, result.to_dict()
+
+
+def test_verdicts_match_what_the_truth_implies(doc: dict) -> None:
+    verdicts = {(v["model"], v["controller"], v["monitor"]): v for v in doc["verify"]["verdicts"]}
+    paper = next(v for k, v in verdicts.items() if k[0].startswith("paper") and k[2] == "bounded")
+    assert paper["verdict"] == "proved"
+    # the simulated vehicle flies stably with its controller: nothing may be reported violated
+    assert all(v["verdict"] != "violated" for k, v in verdicts.items() if k[2] == "bounded")
+    flown = [v for k, v in verdicts.items() if k[0].startswith("refined") and k[2] == "bounded"]
+    assert len(flown) == 2 and all(v["vbat_range"] for v in flown)
+    lo, hi = flown[0]["vbat_range"]
+    assert 3.0 < lo < hi < 4.3
+
+
+def test_resume_reuses_every_step(run_dir: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "again"
+    shutil.copytree(run_dir, copy)
+    args = ["run", *(str(REPO / p) for p in LOGS), "--out", str(copy), "--resume", "--json",
+            "--nominal", str(REPO / "models/crazyflie21-nominal.json"),
+            "--paper", str(REPO / "models/crazyflie1-paper.json")]
+    assert main(args) == 0
+    again = json.loads((copy / "run.json").read_text())
+    assert all(s["reused"] for s in again["steps"] if s["name"] != "report")
+
+
+def test_compare_prints_both_runs(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["compare", str(run_dir), str(run_dir / "run.json"), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert rows and all(r["a"]["verdict"] == r["b"]["verdict"] for r in rows)
+
+
+def test_report_opens_in_headless_chromium_with_every_image(run_dir: Path) -> None:
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=chromium, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run"])
+        page = browser.new_page()
+        page.goto((run_dir / "report.html").as_uri())
+        page.wait_for_load_state("load")
+        images = page.evaluate(
+            "Array.from(document.images).map(i => ({src: i.getAttribute('src'), ok: i.complete && i.naturalWidth > 0}))")
+        title = page.title()
+        browser.close()
+    assert title.startswith("quadid run")
+    assert len(images) >= 6
+    assert all(img["ok"] for img in images), [img for img in images if not img["ok"]]
