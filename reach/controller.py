@@ -137,6 +137,11 @@ class Actuator:
     offset_radius
         ``(3,)`` bound (>= 0) of the offset's uncertainty [N m], also time-varying: the
         error states then satisfy ``|e| <= gain_radius @ max |u| + offset_radius``.
+    command_span
+        Largest per-motor thrust command off hover [N] for which ``gain`` and
+        its radius were established, or ``None`` (no limit). The reachability
+        step does not use it; a verdict that relies on it must check it
+        (``quadid.pipeline.vehicle.within_command_span``).
     """
 
     gain: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -144,6 +149,7 @@ class Actuator:
     time_constant: float = 0.0
     gain_radius: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     offset_radius: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    command_span: float | None = None
 
     def __post_init__(self) -> None:
         G = np.array(self.gain, dtype=float)
@@ -194,6 +200,8 @@ class Actuator:
             out["gain_radius"] = self.gain_radius.tolist()
         if np.any(self.offset_radius > 0):
             out["offset_radius"] = self.offset_radius.tolist()
+        if self.command_span is not None:
+            out["command_span"] = self.command_span
         return out
 
     @classmethod
@@ -202,7 +210,8 @@ class Actuator:
         return cls(gain=data.get("gain", np.eye(3)), offset=data.get("offset", np.zeros(3)),
                    time_constant=float(data.get("time_constant", 0.0)),
                    gain_radius=data.get("gain_radius", np.zeros((3, 3))),
-                   offset_radius=data.get("offset_radius", np.zeros(3)))
+                   offset_radius=data.get("offset_radius", np.zeros(3)),
+                   command_span=data.get("command_span"))
 
     @classmethod
     def from_motor_gains(cls, motor_gains: ArrayLike, params, thrust: float | None = None,

@@ -22,10 +22,14 @@ Exit code 0 for ``proved``, 4 for ``violated``, 3 for ``unknown`` (2 stays argpa
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
-from ident.control import design_rate
+from ident.control import design_rate, design_rate_lagged
 from ident.modelio import load_model, read_document
+
+from quadid.pipeline.vehicle import within_command_span
 
 from .modelpath import resolve_model
 from .output import emit_json
@@ -47,11 +51,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--step", type=float, default=None, help="time step of the continuous analysis [s] (default 0.002)")
     p.add_argument("--controller", default=None, help=f"quadrotor model whose J the gains are designed on (pwa; default {DEFAULT_CONTROLLER})")
     p.add_argument("--exog", default=None, help="bounds of exogenous regressors of a pwa model, e.g. vbat=3.6:4.1")
+    p.add_argument("--actuator", default=None, metavar="FILE.json",
+                   help="pwa: the actuator between command and torque (gain, offset, their radii, lag), as "
+                        "`quadid run` writes it to verify/actuator.json (default: ideal)")
+    p.add_argument("--lag-aware", action="store_true",
+                   help="pwa: design the gains for the controller's J and the actuator's lag "
+                        "(three poles) instead of the paper's two-pole design")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--flowpipe", default=None, metavar="OUT.csv", help="write the flowpipe's interval hulls")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="draw p, q, r over time and (p, q)")
     p.add_argument("--spaceex", default=None, metavar="OUT.xml", help="export the automaton (+ .cfg) for SpaceEx")
     p.set_defaults(func=run)
+
+
+def _actuator(path: str | None):
+    """The :class:`reach.controller.Actuator` saved in ``path`` (``None`` without a file)."""
+    from reach.controller import Actuator
+    from reach.errors import SpecificationError
+
+    if path is None:
+        return None
+    try:
+        return Actuator.from_dict(json.loads(Path(path).read_text()))
+    except (OSError, ValueError, TypeError, AttributeError) as exc:
+        raise SpecificationError(f"--actuator {path}: not an actuator file ({exc})") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,8 +97,13 @@ def run(args: argparse.Namespace) -> int:
         if not hasattr(ctrl, "J"):
             raise SpecificationError(f"--controller {ctrl_path}: not a quadrotor model")
         exog = parse_intervals(args.exog, "--exog") if args.exog else None
-        verdict = verify_pwa(model, design_rate(ctrl.J), args.x0, args.monitor, args.period, args.horizon,
-                             exog=exog, controller_name=str(ctrl_path))
+        actuator = _actuator(args.actuator)
+        if args.lag_aware and (actuator is None or actuator.time_constant == 0):
+            raise SpecificationError("--lag-aware needs an --actuator with a time constant")
+        gains = design_rate_lagged(ctrl.J, actuator.time_constant) if args.lag_aware else design_rate(ctrl.J)
+        verdict = verify_pwa(model, gains, args.x0, args.monitor, args.period, args.horizon,
+                             exog=exog, actuator=actuator, controller_name=str(ctrl_path))
+        verdict = within_command_span(verdict, gains, ctrl)
     else:
         raise SpecificationError(f"{args.model}: cannot verify a {kind!r} model (need quadrotor or pwa)")
     fp = verdict.flowpipe

@@ -35,16 +35,16 @@ import re
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ident.control import RateGains, design_rate, design_rate_lagged
+from ident.control import design_rate, design_rate_lagged
 from ident.errors import FitError, IdentError
 from ident.modelio import file_sha256, load_model, make_provenance, package_version, save_model
-from ident.quadrotor import QuadrotorParams, allocation_matrix
+from ident.quadrotor import QuadrotorParams
 from ident.readers import read_log
 from ident.pwa_plot import plot_pwa_fit
 from ident.rotor import published_map
@@ -53,14 +53,14 @@ from ident.thrust_stand import read_thrust_stand
 from reach.conformance import check_conformance
 from reach.errors import ReachError
 from reach.plot import plot_flowpipe
-from reach.solve import Verdict, verify_nominal, verify_pwa
+from reach.solve import verify_nominal, verify_pwa
 
 from . import rates
 from .figures import plot_flight_thrust, plot_prediction_errors
 from .logwork import LogWork, process_log
 from .report import render_report
 from .store import RunStore, StepResult
-from .vehicle import THRUST_SPAN, battery_actuator, identify_vehicle
+from .vehicle import battery_actuator, identify_vehicle, within_command_span
 
 #: The base rotor map when no thrust-stand table is given.
 DEFAULT_BASE_MAP = "firmware_cf21_legacy"
@@ -289,12 +289,13 @@ class _Pipeline:
             (f"nominal model ({self.nominal.name})", "gains placed on the nominal J",
              lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None),
             ("refined PWA model (identified)", "as flown: gains placed on the nominal J",
-             lambda mon: _within_span(verify_pwa(refined, flown, opts.x0, mon, opts.period, actuator=actuator,
-                                                 controller_name="nominal J"), flown, identified), vbat),
+             lambda mon: within_command_span(verify_pwa(refined, flown, opts.x0, mon, opts.period,
+                                                        actuator=actuator, controller_name="nominal J"),
+                                             flown, identified), vbat),
             ("refined PWA model (identified)", "re-designed: poles placed on the identified J and lag",
-             lambda mon: _within_span(verify_pwa(refined, redesigned, opts.x0, mon, opts.period,
-                                                 actuator=actuator, controller_name="identified J"),
-                                      redesigned, identified), vbat),
+             lambda mon: within_command_span(verify_pwa(refined, redesigned, opts.x0, mon, opts.period,
+                                                        actuator=actuator, controller_name="identified J"),
+                                             redesigned, identified), vbat),
         ]
 
         def work(folder: Path) -> dict:
@@ -323,6 +324,14 @@ class _Pipeline:
                     entry.update({"flowpipe": f"{slug}.csv", "plot": f"{slug}.png"})
                     verdicts.append(entry)
             (folder / "verdicts.json").write_text(json.dumps(verdicts, indent=2, default=str) + "\n")
+            (folder / "actuator.json").write_text(json.dumps(actuator.to_dict(), indent=2) + "\n")
+            run_dir = self.opts.out
+            common = (f"--actuator {run_dir / 'verify' / 'actuator.json'} --x0 {opts.x0} --period {opts.period}")
+            (folder / "commands.txt").write_text(
+                "# re-run the refined verdicts from the saved models alone (add --monitor ... --json)\n"
+                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller {opts.nominal} {common}\n"
+                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller "
+                f"{run_dir / 'vehicle' / 'quadrotor-identified.json'} --lag-aware {common}\n")
             return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
                     "gains_flown": {"K_I": flown.K_I.tolist(), "K_f": flown.K_f.tolist()},
                     "gains_redesigned": {"K_I": redesigned.K_I.tolist(), "K_f": redesigned.K_f.tolist(),
@@ -332,27 +341,6 @@ class _Pipeline:
         options = {"x0": opts.x0, "monitors": list(opts.monitors), "period": opts.period,
                    "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict()}
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
-
-
-def _within_span(verdict: Verdict, gains: RateGains, params: QuadrotorParams) -> Verdict:
-    """Downgrade ``proved`` to ``unknown`` when the commands in the flowpipe leave the actuator model's span.
-
-    :func:`quadid.pipeline.vehicle.battery_actuator` encloses the rotors' slopes
-    for per-motor thrust commands within ``THRUST_SPAN`` of hover; a reach set
-    whose controller commands exceed that relies on a bound that was not checked.
-    """
-    if verdict.verdict != "proved":
-        return verdict
-    b = verdict.flowpipe.bounds()
-    umax = np.array([gains.K_f[i] * max(map(abs, b[x])) + gains.K_I[i] * max(map(abs, b[f"{x}_I"]))
-                     for i, x in enumerate("pqr")])
-    per_motor = np.abs(np.linalg.inv(allocation_matrix(params))[:, 1:]) @ umax
-    limit = THRUST_SPAN * params.m * params.g / 4
-    if per_motor.max() <= limit:
-        return verdict
-    return replace(verdict, verdict="unknown",
-                   reason=f"{verdict.reason}; but the commands reach {per_motor.max() * 1e3:.1f} mN per motor "
-                          f"off hover, beyond the {limit * 1e3:.1f} mN the actuator model encloses")
 
 
 def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: None) -> dict[str, Any]:
@@ -432,7 +420,8 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                     else []) + [{"src": "vehicle/flight-thrust.png", "alt": "in-flight thrust fit and residuals"}]},
         {"title": "Identified vehicle",
          "text": f"Pooled from {v['logs_pooled']} log(s); actuator time constant "
-                 f"{v['actuator_time_constant_s'] * 1e3:.1f} ms. Not identified: {'; '.join(v['not_identified'])}.",
+                 f"{v['actuator_time_constant_s'] * 1e3:.1f} ms. Not identified: {'; '.join(v['not_identified'])}."
+                 + "".join(f" WARNING: {w}." for w in v["warnings"]),
          "tables": [{"header": ["axis", "J identified [kg m^2]", "95 % interval", "J nominal", "ratio"],
                      "rows": [[ax, v["J"][i], f"[{v['J_ci95'][i][0]:.4g}, {v['J_ci95'][i][1]:.4g}]",
                                v["J_nominal"][i], v["J_ratio_to_nominal"][i]] for i, ax in enumerate("xyz")]}],

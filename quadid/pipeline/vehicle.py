@@ -35,10 +35,16 @@ from typing import Any
 
 import numpy as np
 
+from ident.control import RateGains
 from ident.quadrotor import QuadrotorParams, allocation_matrix
 from ident.rotor import RotorMap
 from ident.rotor_flight import Estimate, FlightRotorFit, scaled_map
 from reach.controller import Actuator
+from reach.solve import Verdict
+
+
+#: Identified-to-nominal inertia ratios outside this range are flagged as implausible.
+PLAUSIBLE_RATIO = (0.5, 2.0)
 
 
 def pool(estimates: Sequence[Estimate]) -> Estimate:
@@ -83,14 +89,19 @@ class IdentifiedVehicle:
     logs: int
 
     def to_dict(self, nominal: QuadrotorParams) -> dict[str, Any]:
-        """JSON-ready summary, compared with ``nominal``."""
+        """JSON-ready summary, compared with ``nominal``, with warnings on implausible values."""
         J, J0 = self.params.J, nominal.J
+        ratio = J / J0
+        warnings = [f"J{axis} is {r:.2f} x the nominal value: implausible for the same airframe; check the "
+                    "mass, the PWM scale and motor order of the log, and the torque excitation of the flights"
+                    for axis, r in zip("xyz", ratio) if not PLAUSIBLE_RATIO[0] <= r <= PLAUSIBLE_RATIO[1]]
         return {
+            "warnings": warnings,
             "logs_pooled": self.logs,
             "J": J.tolist(),
             "J_ci95": [list(ci) for ci in self.J_ci],
             "J_nominal": J0.tolist(),
-            "J_ratio_to_nominal": (J / J0).tolist(),
+            "J_ratio_to_nominal": ratio.tolist(),
             "thrust_gains": [g.to_dict() for g in self.gains],
             "actuator_time_constant_s": self.time_constant,
             "mass_kg": self.params.m,
@@ -178,4 +189,26 @@ def battery_actuator(refined: RotorMap, firmware: RotorMap, params: QuadrotorPar
             Gs.append(W[1:, 1:])
     G, o = np.array(Gs), np.array(offsets)
     return Actuator(gain=(G.max(0) + G.min(0)) / 2, offset=(o.max(0) + o.min(0)) / 2, time_constant=time_constant,
-                    gain_radius=(G.max(0) - G.min(0)) / 2, offset_radius=(o.max(0) - o.min(0)) / 2)
+                    gain_radius=(G.max(0) - G.min(0)) / 2, offset_radius=(o.max(0) - o.min(0)) / 2,
+                    command_span=THRUST_SPAN * f_h)
+
+
+def within_command_span(verdict: Verdict, gains: RateGains, params: QuadrotorParams) -> Verdict:
+    """Downgrade ``proved`` to ``unknown`` when the flowpipe's commands leave the actuator's ``command_span``.
+
+    :func:`battery_actuator` encloses the rotors' slopes only for per-motor
+    thrust commands within ``command_span`` of hover; a reach set whose
+    controller commands exceed it relies on a bound that was not checked.
+    """
+    span = verdict.details.get("actuator", {}).get("command_span")
+    if verdict.verdict != "proved" or span is None:
+        return verdict
+    b = verdict.flowpipe.bounds()
+    umax = np.array([gains.K_f[i] * max(map(abs, b[x])) + gains.K_I[i] * max(map(abs, b[f"{x}_I"]))
+                     for i, x in enumerate("pqr")])
+    per_motor = np.abs(np.linalg.inv(allocation_matrix(params))[:, 1:]) @ umax
+    if per_motor.max() <= span:
+        return verdict
+    return replace(verdict, verdict="unknown",
+                   reason=f"{verdict.reason}; but the commands reach {per_motor.max() * 1e3:.1f} mN per motor "
+                          f"off hover, beyond the {span * 1e3:.1f} mN the actuator model encloses")
