@@ -17,7 +17,7 @@ from ..flightlog import FlightLog, LogIssue, LogMeta, make_stream
 from ..schema import CRAZYFLIE_SIGNALS
 from ..writers.cfclient_csv import TICK_MODULUS
 from .csvtable import read_csv_table
-from .timing import monotonic_mask
+from .timing import drop_out_of_order
 
 TIME_COLUMN = "Timestamp"
 
@@ -55,11 +55,9 @@ def read(path: str | Path, *, sha256: str | None = None) -> FlightLog:
         issues.append(LogIssue("clock_wrap", f"24-bit ms timestamp wrapped after line {line_numbers[w]}; "
                                              "unwrapped", int(line_numbers[w + 1])))
     unwrapped = ticks + TICK_MODULUS * np.concatenate([[0], np.cumsum(steps < -TICK_MODULUS // 2)])
-    keep = monotonic_mask(unwrapped)
-    if not keep.all():
-        first = int(line_numbers[np.argmin(keep)])
-        issues.append(LogIssue("non_monotonic", f"{int((~keep).sum())} row(s) dropped: timestamp out of "
-                                                f"order (first at line {first})", first))
+    keep, issue = drop_out_of_order(unwrapped, line_numbers)
+    if issue is not None:
+        issues.append(issue)
         frame, unwrapped = frame[keep], unwrapped[keep]
     raw = {name: frame[name].to_numpy() for name in frame.columns if name != TIME_COLUMN}
     stream = make_stream(Path(path).stem, unwrapped * 1_000_000, raw, CRAZYFLIE_SIGNALS)

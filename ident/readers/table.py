@@ -32,7 +32,7 @@ from ..errors import LogFormatError
 from ..flightlog import FlightLog, LogIssue, LogMeta, make_stream
 from ..schema import NANOBENCH_SIGNALS, SignalSpec, parse_mapping_entry
 from .csvtable import read_csv_table
-from .timing import monotonic_mask
+from .timing import drop_out_of_order
 
 #: Nanoseconds per unit of a time column.
 TIME_UNITS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -188,11 +188,9 @@ def read(path: str | Path, *, layout: TableLayout | None = None, sha256: str | N
         issues.append(LogIssue("bad_row", f"{int(bad_time.sum())} row(s) dropped: no valid time "
                                           f"(first at row {rows[bad_time][0]})", int(rows[bad_time][0])))
     frame, t_ns, rows = frame[~bad_time], t_ns[~bad_time].astype(np.int64), rows[~bad_time]
-    keep = monotonic_mask(t_ns)
-    if not keep.all():
-        first = int(rows[np.argmin(keep)])
-        issues.append(LogIssue("non_monotonic", f"{int((~keep).sum())} row(s) dropped: time out of order "
-                                                f"(first at row {first})", first))
+    keep, issue = drop_out_of_order(t_ns, rows)
+    if issue is not None:
+        issues.append(issue)
         frame, t_ns = frame[keep], t_ns[keep]
     if len(frame) == 0:
         raise LogFormatError(path, "no valid data rows")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..flightlog import LogIssue
+
 
 def monotonic_mask(ticks: np.ndarray) -> np.ndarray:
     """Mask of the records to keep so that the clock never goes back.
@@ -32,3 +34,27 @@ def monotonic_mask(ticks: np.ndarray) -> np.ndarray:
     kept = t[keep]
     keep[np.flatnonzero(keep)] = kept >= np.maximum.accumulate(kept)
     return keep
+
+
+def drop_out_of_order(ticks: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, LogIssue | None]:
+    """:func:`monotonic_mask` of a table's time column, and the issue that reports the dropped rows.
+
+    Parameters
+    ----------
+    ticks
+        The time column, in file order.
+    rows
+        The row (line) number in the file of each entry, for the report.
+
+    Returns
+    -------
+    keep, issue
+        The mask of rows to keep, and a ``non_monotonic`` issue naming the
+        first dropped row (``None`` when nothing is dropped).
+    """
+    keep = monotonic_mask(ticks)
+    if keep.all():
+        return keep, None
+    first = int(rows[np.argmin(keep)])
+    return keep, LogIssue("non_monotonic", f"{int((~keep).sum())} row(s) dropped: time out of order "
+                                           f"(first at row {first})", first)
