@@ -230,7 +230,7 @@ _REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights" / "u
 @given(cut=st.integers(0, 400_000), flips=st.lists(st.tuples(st.integers(0, 400_000), st.integers(1, 255)),
                                                     max_size=5))
 def test_fuzz_real_log(tmp_path: Path, cut: int, flips: list[tuple[int, int]]) -> None:
-    """Truncations and byte flips of a real log: only LogFormatError; never more records than the original."""
+    """Truncations and byte flips of a real log: only LogFormatError, clocks kept monotonic, damage reported."""
     original = _REAL.read_bytes()
     data = bytearray(original)
     data = data[: cut % (len(data) + 1)]
@@ -243,6 +243,7 @@ def test_fuzz_real_log(tmp_path: Path, cut: int, flips: list[tuple[int, int]]) -
         log = usd.read(path)
     except LogFormatError:
         return
-    assert log.stream("fixedFrequency").rows <= 3900 and log.stream("estPose").rows <= 426
+    for stream in log.streams.values():      # a flipped header byte may rename or resize a stream
+        assert np.all(np.diff(stream.t_ns) >= 0)
     if bytes(data) != original:
         assert log.issues, "damage must be reported"
