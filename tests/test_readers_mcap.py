@@ -326,3 +326,24 @@ def test_simulated_flight_fits_like_the_usd_log(tmp_path: Path) -> None:
     for m0, m1 in zip(fits[0].model.modes, fits[1].model.modes):
         assert m0.n_train == m1.n_train
         assert np.allclose(m0.theta, m1.theta, rtol=1e-4, atol=1e-6)
+
+
+def test_quadid_fit_reads_an_mcap_flight_with_log_vars(tmp_path: Path, capsys) -> None:
+    """From the command line: `quadid fit pwa X.mcap --log-vars ...` fits like the uSD copy."""
+    import json
+
+    from ident.sim import simulate_flight, write_flight
+    from quadid.cli import main
+
+    flight = simulate_flight("rate-steps", seed=3, duration=6.0)
+    usd, mcap = tmp_path / "flight.usd", tmp_path / "flight.mcap"
+    write_flight(flight, usd)
+    write_mcap(mcap, flight_channels(flight.log))
+    names = ",".join(flight_log_vars()["/cf1/motors"])
+    docs = []
+    for path, extra in ((usd, []), (mcap, ["--log-vars", f"/cf1/motors={names}"])):
+        assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "1", "--json", *extra]) == 0
+        docs.append(json.loads(capsys.readouterr().out))
+    assert np.allclose(docs[0]["modes"][0]["theta"], docs[1]["modes"][0]["theta"], rtol=1e-4, atol=1e-6)
+    assert main(["fit", "pwa", str(mcap), "--preset", "rates", "--json"]) == 1   # no motor names: clear error
+    assert "pwm_1" in capsys.readouterr().err
