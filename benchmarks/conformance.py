@@ -14,26 +14,21 @@ Columns: rows, modes, horizon, wall time [s], rounds, worst margin before and
 after, largest bound before and after, checked samples, unchecked samples
 (the replay left the model's domain), conformant.
 
-Run: ``python benchmarks/conformance.py``.
+Run: ``python -m benchmarks.conformance``.
 """
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
-# Run as a script, this file's folder comes first on sys.path and its name would hide the ``reach`` package.
-if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
-    sys.path.pop(0)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from ident.modelio import load_model  # noqa: E402
-from ident.pwa import PWAMode, PWAModel  # noqa: E402
-from ident.rate_regressors import rate_data, rate_design  # noqa: E402
-from ident.readers import read_log  # noqa: E402
-from reach.conformance import check_conformance  # noqa: E402
+from ident.modelio import load_model
+from ident.pwa import PWAMode, PWAModel
+from ident.rate_regressors import rate_data, rate_design
+from ident.readers import read_log
+from reach.conformance import check_conformance
 
 ROOT = Path(__file__).resolve().parents[1]
 J = np.array([1.66e-5, 1.66e-5, 2.93e-5])

@@ -5,7 +5,7 @@ rows converted to arrays at the end) and one decoding as Bitcraze's
 ``cfusdlog.py`` does (values appended to per-variable lists). Runs on the largest real log in ../shared/data/flights/usd (when present) and on a
 multi-MB log that this script writes (500 Hz fixedFrequency with 25 variables and
 a 100 Hz pose event, like a real flight). Prints MB/s of each decoder and the
-ratios. Usage: ``python benchmarks/ingest.py [--minutes-of-flight M]``.
+ratios. Usage: ``python -m benchmarks.ingest [--minutes-of-flight M]``.
 """
 
 from __future__ import annotations
@@ -126,10 +126,8 @@ def main(argv: list[str] | None = None) -> int:
         path = Path(tmp) / "synthetic.usd"
         synthetic_log(path, args.minutes_of_flight)
         bench(path, f"synthetic:{args.minutes_of_flight:g}min")
-    try:
-        from benchmarks import ingest_formats
-    except ImportError:
-        return 0
+    from benchmarks import ingest_formats
+
     return ingest_formats.main([])
 
 

@@ -8,7 +8,7 @@ row), then reads it with :func:`ident.readers.read_log` and prints one table
 row per format: messages, file size, write and read time, messages read per
 second, and a check that the canonical gyro column came back. Usage::
 
-    python benchmarks/ingest_formats.py [--messages 300000] [--formats mcap dataflash tlog ulog]
+    python -m benchmarks.ingest_formats [--messages 300000] [--formats mcap dataflash tlog ulog]
 """
 
 from __future__ import annotations

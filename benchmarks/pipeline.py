@@ -1,6 +1,6 @@
 """End-to-end time of ``quadid run`` on the shipped sample logs, each step's share, memory per log.
 
-Usage: ``python benchmarks/pipeline.py [--workers N] [LOG...]`` (from the repository root).
+Usage: ``python -m benchmarks.pipeline [--workers N] [LOG...]`` (from the repository root).
 """
 
 from __future__ import annotations

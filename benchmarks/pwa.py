@@ -5,7 +5,7 @@ Prints one table per example. Columns: one-step FIT % on the training data
 misclassification % on the validation set (identified region's affine map is
 not the true one), parameter error max_i ||theta_i_hat - theta_i|| / ||theta_i||,
 chosen (fixed or auto) vs true number of regions and of parameter sets, fit
-time. Run: ``python benchmarks/pwa.py [--quick] [--skip-auto] [--no-real]``.
+time. Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real]``.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ For the Crazyflie 2.1 inertias and the paper's poles, the table lists per ``T``
 the closed-loop poles' damping and the overshoot of the Fig. 8 decay (roll
 axis, linear). Part 2: wall time of the flight simulator per simulated second.
 
-Run: ``python benchmarks/rate_loop_motor_lag.py``.
+Run: ``python -m benchmarks.rate_loop_motor_lag``.
 """
 
 from __future__ import annotations

@@ -14,29 +14,23 @@ Prints three tables (format kept stable):
    it; the time ratio is printed.
 3. Sampled PWA closed loops with 2, 4, 8 and 16 regions.
 
-Run: ``python benchmarks/reach.py [--no-hylaa] [--hylaa-step 0.01]``.
+Run: ``python -m benchmarks.reach [--no-hylaa] [--hylaa-step 0.01]``.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-# Run as a script, this file's folder comes first on sys.path and its name would hide the ``reach`` package.
-if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
-    sys.path.pop(0)
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from ident.control import design_rate  # noqa: E402
-from ident.pwa import PWAModel, PWAMode  # noqa: E402
-from reach.algorithms import TaylorZonotope  # noqa: E402
-from reach.continuous import AffineInclusion, flowpipe  # noqa: E402
-from reach.controller import pwa_loop, rate_loop  # noqa: E402
-from reach.sets import Box  # noqa: E402
-from reach.solve import simulate_pwa_loop, verify_nominal, verify_pwa  # noqa: E402
+from ident.control import design_rate
+from ident.pwa import PWAModel, PWAMode
+from reach.algorithms import TaylorZonotope
+from reach.continuous import AffineInclusion, flowpipe
+from reach.controller import pwa_loop, rate_loop
+from reach.sets import Box
+from reach.solve import simulate_pwa_loop, verify_nominal, verify_pwa
 
 J = np.array([9.0360e-6, 9.1268e-6, 1.9368e-5])
 GAINS = design_rate(J)

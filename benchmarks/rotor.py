@@ -1,6 +1,6 @@
 """Rotor-map families on the Bitcraze 2021 thrust stand: train and validation RMSE by PWM level.
 
-Run ``python benchmarks/rotor.py [TABLE.csv] [--folds K]``. For every family
+Run ``python -m benchmarks.rotor [TABLE.csv] [--folds K]``. For every family
 (fitted with the stand's lag modelled, the table never settles) it prints:
 
 * ``score_g``: RMS error of the readings of held-out PWM levels predicted
