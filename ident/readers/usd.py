@@ -176,24 +176,32 @@ class _Candidates:
     next_index: np.ndarray  # index of the candidate at `ends`, or the sink
 
 
+def _id_hits(data: bytes, event_id: int, start: int, stop: int) -> np.ndarray:
+    """Sorted byte offsets in ``[start, stop)`` where the u16 ``event_id`` is stored."""
+    found = []
+    for parity in (0, 1):
+        length = (len(data) - parity) // 2
+        words = np.frombuffer(data, dtype="<u2", count=length, offset=parity)
+        found.append(np.flatnonzero(words == event_id) * 2 + parity)
+    hits = np.sort(np.concatenate(found))
+    return hits[(hits >= start) & (hits < stop)]
+
+
 def _candidates(data: bytes, buf: np.ndarray, header: UsdHeader) -> _Candidates:
     n = buf.shape[0]
     ts_size = 8 if header.version >= 2 else 4
-    lengths = np.array([ev.record_dtype(header.version).itemsize for ev in header.events], dtype=np.int64)
-    # kind_at[o] = index of the event type whose id is stored at byte o (-1: none); ids are
-    # read as u16 words at even and at odd offsets, so no byte-wise loop is needed.
-    kind_at = np.full(n, -1, dtype=np.int16)
-    for parity in (0, 1):
-        words = np.frombuffer(data, dtype="<u2", count=(n - parity) // 2, offset=parity)
-        view = kind_at[parity: parity + 2 * words.shape[0]: 2]
-        for k, ev in enumerate(header.events):
-            view[words == ev.event_id] = k
-    kind_at[: header.data_start] = -1
-    offsets = np.flatnonzero(kind_at >= 0)
-    kinds = kind_at[offsets].astype(np.int64)
-    ends = offsets + lengths[kinds] if kinds.size else offsets
-    fits = ends <= n
-    offsets, kinds, ends = offsets[fits], kinds[fits], ends[fits]
+    offsets_all, kinds_all, lengths_all = [], [], []
+    for k, ev in enumerate(header.events):
+        length = ev.record_dtype(header.version).itemsize
+        hits = _id_hits(data, ev.event_id, header.data_start, n - length + 1)
+        offsets_all.append(hits)
+        kinds_all.append(np.full(hits.shape, k, dtype=np.int64))
+        lengths_all.append(np.full(hits.shape, length, dtype=np.int64))
+    offsets = np.concatenate(offsets_all) if offsets_all else np.empty(0, np.int64)
+    order = np.argsort(offsets, kind="stable")
+    offsets = offsets[order]
+    kinds = np.concatenate(kinds_all)[order] if kinds_all else np.empty(0, np.int64)
+    ends = offsets + (np.concatenate(lengths_all)[order] if lengths_all else 0)
     ts_bytes = np.lib.stride_tricks.sliding_window_view(buf, ts_size)[offsets + 2] if offsets.size else \
         np.empty((0, ts_size), np.uint8)
     timestamps = ts_bytes.view("<u8" if ts_size == 8 else "<u4").reshape(-1).astype(np.uint64)
