@@ -25,21 +25,9 @@ import numpy as np
 from ident.readers import read_log
 from ident.writers.dataflash import flight_types, write_dataflash
 from ident.writers.mcap import flight_channels, flight_log_vars, write_mcap
+from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.tlog import flight_messages, write_tlog
 from ident.writers.ulog import flight_topics, write_ulog
-
-
-def flight_log(rows: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Firmware-unit variables of a 500 Hz flight (float32 sensors, integer PWM)."""
-    rng = np.random.default_rng(seed)
-    log: dict[str, np.ndarray] = {"timestamp_us": 1_000_000 + np.arange(rows, dtype=np.int64) * 2000}
-    for a in "xyz":
-        log[f"gyro.{a}"] = rng.normal(0, 50, rows).astype(np.float32)
-        log[f"acc.{a}"] = rng.normal(0, 1, rows).astype(np.float32)
-    for k in range(1, 5):
-        log[f"motor.m{k}"] = rng.integers(0, 65536, rows)
-    log["pm.vbat"] = rng.uniform(3.5, 4.2, rows).astype(np.float32)
-    return log
 
 
 #: format -> (file suffix, message types per row, writer, reader options)
@@ -55,7 +43,7 @@ def run(name: str, messages: int, folder: Path) -> dict[str, float | int | str]:
     """Write and read one file; returns the table row."""
     suffix, per_row, write, options = FORMATS[name]
     rows = messages // per_row
-    log = flight_log(rows)
+    log = random_firmware_log(rows)
     path = folder / f"flight{suffix}"
     t0 = time.perf_counter()
     write(path, log)

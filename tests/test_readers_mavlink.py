@@ -16,23 +16,11 @@ from ident import read_log
 from ident.errors import LogFormatError
 from ident.readers import detect_format
 from ident.writers.dataflash import DataFlashType, flight_types, write_dataflash
+from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.tlog import TlogMessage, flight_messages, write_tlog
 from quadid.cli import SUBCOMMANDS, main
 
 EPOCH_US = 1_700_000_000_000_000
-
-
-def _log(n: int = 300, seed: int = 0) -> dict[str, np.ndarray]:
-    """Firmware-unit variables as the simulator logs them (float32 sensors, integer PWM)."""
-    rng = np.random.default_rng(seed)
-    log: dict[str, np.ndarray] = {"timestamp_us": 1_000_000 + np.arange(n, dtype=np.int64) * 2000}
-    for a in "xyz":
-        log[f"gyro.{a}"] = rng.normal(0, 50, n).astype(np.float32)
-        log[f"acc.{a}"] = rng.normal(0, 1, n).astype(np.float32)
-    for k in range(1, 5):
-        log[f"motor.m{k}"] = rng.integers(0, 65536, n)
-    log["pm.vbat"] = rng.uniform(3.5, 4.2, n).astype(np.float32)
-    return log
 
 
 def _frd(log: dict[str, np.ndarray], kind: str, axis: str) -> np.ndarray:
@@ -116,7 +104,7 @@ def test_real_dataflash_strict_fails_cleanly(shared_data: Path, capsys: pytest.C
 
 
 def test_written_dataflash_exact(tmp_path: Path) -> None:
-    log = _log()
+    log = random_firmware_log(300)
     path = tmp_path / "flight.bin"
     write_dataflash(path, flight_types(log))
     out = read_log(path)
@@ -153,14 +141,14 @@ def test_dataflash_instances_multipliers_and_text(tmp_path: Path) -> None:
 
 def test_dataflash_user_mapping(tmp_path: Path) -> None:
     path = tmp_path / "f.bin"
-    write_dataflash(path, flight_types(_log(20)))
+    write_dataflash(path, flight_types(random_firmware_log(20)))
     s = read_log(path, mapping=["omega_1=RCOU.C1*0.5"]).stream("RCOU")
-    assert np.array_equal(s["omega_1"], _log(20)["motor.m1"] * 0.5) and "pwm_1" not in s
+    assert np.array_equal(s["omega_1"], random_firmware_log(20)["motor.m1"] * 0.5) and "pwm_1" not in s
 
 
 def test_dataflash_damage_recovered_with_offsets(tmp_path: Path) -> None:
     path = tmp_path / "f.bin"
-    write_dataflash(path, flight_types(_log(50)))
+    write_dataflash(path, flight_types(random_firmware_log(50)))
     data = path.read_bytes()
     rec = data.find(b"\xa3\x95\x83", 2000)        # an RCOU record (id 131: 3 + 8 + 8 bytes)
     cut = tmp_path / "cut.bin"
@@ -185,7 +173,7 @@ def test_not_dataflash(tmp_path: Path) -> None:
 @pytest.mark.parametrize("seed", range(2))
 def test_dataflash_random_damage(tmp_path: Path, seed: int, capfd: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "f.bin"
-    write_dataflash(path, flight_types(_log(100)))
+    write_dataflash(path, flight_types(random_firmware_log(100)))
     _fuzz(path, tmp_path, "dataflash", seed, capfd)
 
 
@@ -198,7 +186,7 @@ def test_real_dataflash_random_damage(shared_data: Path, tmp_path: Path, capfd: 
 
 @pytest.mark.parametrize("mavlink1", [False, True])
 def test_written_tlog_exact(tmp_path: Path, mavlink1: bool) -> None:
-    log = _log()
+    log = random_firmware_log(300)
     path = tmp_path / "flight.tlog"
     write_tlog(path, flight_messages(log, epoch_us=EPOCH_US), mavlink1=mavlink1)
     assert path.read_bytes()[8] == (0xFE if mavlink1 else 0xFD)
@@ -219,8 +207,8 @@ def test_written_tlog_exact(tmp_path: Path, mavlink1: bool) -> None:
 
 def test_tlog_does_not_leak_pymavlink_state(tmp_path: Path) -> None:
     a, b = tmp_path / "a.tlog", tmp_path / "b.tlog"
-    write_tlog(a, flight_messages(_log(40, seed=1), epoch_us=EPOCH_US), mavlink1=True)
-    write_tlog(b, flight_messages(_log(60, seed=2), epoch_us=EPOCH_US + 10**9))
+    write_tlog(a, flight_messages(random_firmware_log(40, seed=1), epoch_us=EPOCH_US), mavlink1=True)
+    write_tlog(b, flight_messages(random_firmware_log(60, seed=2), epoch_us=EPOCH_US + 10**9))
     dialect, env, glob = mavutil.mavlink, os.environ.get("MAVLINK20"), mavutil.mavfile_global
     first = read_log(a)
     other = read_log(b)
@@ -275,7 +263,7 @@ def test_tlog_scaled_imu_actuator_outputs_and_quaternion(tmp_path: Path) -> None
 
 def test_tlog_damage_recovered(tmp_path: Path) -> None:
     path = tmp_path / "f.tlog"
-    write_tlog(path, flight_messages(_log(30), epoch_us=EPOCH_US))
+    write_tlog(path, flight_messages(random_firmware_log(30), epoch_us=EPOCH_US))
     data = path.read_bytes()
     cut = tmp_path / "cut.tlog"
     cut.write_bytes(data[:-5])
@@ -300,7 +288,7 @@ def test_not_a_tlog(tmp_path: Path) -> None:
 @pytest.mark.parametrize("seed", range(2))
 def test_tlog_random_damage(tmp_path: Path, seed: int, capfd: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "f.tlog"
-    write_tlog(path, flight_messages(_log(60), epoch_us=EPOCH_US))
+    write_tlog(path, flight_messages(random_firmware_log(60), epoch_us=EPOCH_US))
     _fuzz(path, tmp_path, "tlog", seed, capfd)
 
 

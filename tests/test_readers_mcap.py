@@ -17,23 +17,11 @@ from ident.errors import LogFormatError
 from ident.readers import detect_format
 from ident.readers.mcap_presets import ros_to_ned_frd_quaternion
 from ident.schema import G0
+from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.mcap import McapChannel, flight_channels, flight_log_vars, write_mcap
 from quadid.cli import main
 
 TOPICS = ("/cf1/imu", "/cf1/battery", "/cf1/motors", "/cf1/motors_json")
-
-
-def _log(n: int = 300, seed: int = 0) -> dict[str, np.ndarray]:
-    """Firmware-unit variables as the simulator logs them (float32 sensors, integer PWM)."""
-    rng = np.random.default_rng(seed)
-    log: dict[str, np.ndarray] = {"timestamp_us": 1_000_000 + np.arange(n, dtype=np.int64) * 2000}
-    for a in "xyz":
-        log[f"gyro.{a}"] = rng.normal(0, 50, n).astype(np.float32)
-        log[f"acc.{a}"] = rng.normal(0, 1, n).astype(np.float32)
-    for k in range(1, 5):
-        log[f"motor.m{k}"] = rng.integers(0, 65536, n)
-    log["pm.vbat"] = rng.uniform(3.5, 4.2, n).astype(np.float32)
-    return log
 
 
 def _ingest_json(capsys: pytest.CaptureFixture[str], *args: str) -> dict:
@@ -102,7 +90,7 @@ def test_real_talker_truncated_copies(shared_data: Path, tmp_path: Path) -> None
 @pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
 @pytest.mark.parametrize("chunked,indexed", [(True, True), (True, False), (False, False)])
 def test_written_imu_and_json_channels_exact(tmp_path: Path, compression: str, chunked: bool, indexed: bool) -> None:
-    log = _log()
+    log = random_firmware_log(300)
     path = tmp_path / "flight.mcap"
     write_mcap(path, flight_channels(log), compression=compression, chunked=chunked, indexed=indexed,
                chunk_size=4096)
@@ -129,7 +117,7 @@ def test_written_imu_and_json_channels_exact(tmp_path: Path, compression: str, c
 
 def test_written_file_through_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "flight.mcap"
-    write_mcap(path, flight_channels(_log(50)))
+    write_mcap(path, flight_channels(random_firmware_log(50)))
     (entry,) = _ingest_json(capsys, str(path))["files"]
     streams = {s["name"]: s for s in entry["streams"]}
     assert [s for s in streams] == list(TOPICS) and all(s["rows"] == 50 for s in streams.values())
@@ -175,7 +163,7 @@ def test_generic_log_values_named_by_log_vars_use_firmware_units(tmp_path: Path)
 
 def test_bad_user_mapping_is_a_log_format_error(tmp_path: Path) -> None:
     path = tmp_path / "f.mcap"
-    write_mcap(path, flight_channels(_log(5)))
+    write_mcap(path, flight_channels(random_firmware_log(5)))
     with pytest.raises(LogFormatError, match="canonical"):
         read_log(path, mapping=["not_a_signal=/cf1/imu.angular_velocity.x"])
 
@@ -230,7 +218,7 @@ def test_ros_identity_orientation_faces_east_in_ned() -> None:
 @pytest.fixture()
 def chunked_file(tmp_path: Path) -> Path:
     path = tmp_path / "chunks.mcap"
-    write_mcap(path, flight_channels(_log(200)), compression="zstd", chunk_size=8192)
+    write_mcap(path, flight_channels(random_firmware_log(200)), compression="zstd", chunk_size=8192)
     return path
 
 
@@ -292,7 +280,7 @@ def test_random_damage_never_raises_anything_else(
 
 def test_damaged_schema_text_is_an_issue_and_silent(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "schema.mcap"
-    write_mcap(path, flight_channels(_log(5)), compression="none", chunked=False)
+    write_mcap(path, flight_channels(random_firmware_log(5)), compression="none", chunked=False)
     data = path.read_bytes()
     bad = tmp_path / "bad_schema.mcap"
     bad.write_bytes(data.replace(b"float32 voltage", b"float32 vOltage", 1))

@@ -13,21 +13,9 @@ from pyulog import ULog
 from ident import read_log
 from ident.errors import LogFormatError
 from ident.readers import detect_format
+from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.ulog import UlogTopic, flight_topics, write_ulog
 from quadid.cli import SUBCOMMANDS, main
-
-
-def _log(n: int = 300, seed: int = 0) -> dict[str, np.ndarray]:
-    """Firmware-unit variables as the simulator logs them (float32 sensors, integer PWM)."""
-    rng = np.random.default_rng(seed)
-    log: dict[str, np.ndarray] = {"timestamp_us": 1_000_000 + np.arange(n, dtype=np.int64) * 2000}
-    for a in "xyz":
-        log[f"gyro.{a}"] = rng.normal(0, 50, n).astype(np.float32)
-        log[f"acc.{a}"] = rng.normal(0, 1, n).astype(np.float32)
-    for k in range(1, 5):
-        log[f"motor.m{k}"] = rng.integers(0, 65536, n)
-    log["pm.vbat"] = rng.uniform(3.5, 4.2, n).astype(np.float32)
-    return log
 
 
 def _frd_f32(log: dict[str, np.ndarray], kind: str, axis: str) -> np.ndarray:
@@ -38,7 +26,7 @@ def _frd_f32(log: dict[str, np.ndarray], kind: str, axis: str) -> np.ndarray:
 
 @pytest.fixture()
 def written(tmp_path: Path) -> tuple[Path, dict[str, np.ndarray]]:
-    log = _log()
+    log = random_firmware_log(300)
     path = tmp_path / "flight.ulg"
     write_ulog(path, flight_topics(log), start_us=500_000, info={"sys_name": "quadid"})
     return path, log
