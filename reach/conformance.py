@@ -26,7 +26,7 @@ against the interval hull ``[lo, hi]`` of its step: its margin is
 ``min(y - lo, hi - y)`` (signed, per output).
 
 Growth. When a sample is outside (margin ``-delta < 0`` in output ``o`` at
-step ``j``), each mode the reach set met at that step gets its bound ``b`` in
+step ``j`` since the replay (re)started), each mode the reach set met at that step gets its bound ``b`` in
 output ``o`` raised to ``max(growth * b, b + delta / (j + 1))`` (the
 multiplicative rule, with an additive floor so that a zero bound can grow;
 ``delta / (j + 1)`` is what ``j + 1`` accumulated steps of an integrator need).
@@ -34,10 +34,12 @@ Windows that met a changed mode are replayed; the loop stops when every
 checked sample is inside or after ``max_rounds`` rounds, in which case the
 result is not conformant (``worst_margin < 0``).
 
-A window whose reach set (or measured input) leaves the model's domain box is
-stopped there: its remaining samples are counted as not checkable
-(``unchecked``) and the window as ``out_of_domain``, never dropped silently;
-the result is conformant only when every sample was checked and is inside.
+A window whose reach set leaves the model's domain box is restarted from the
+measured state of the row where it left (a shorter window: nothing is
+assumed); a row whose own measured regressors lie outside the domain cannot
+be checked and is counted (``unchecked``), and a window where either happened
+counts as ``out_of_domain``; nothing is dropped silently, and the result is
+conformant only when every sample was checked and is inside.
 """
 
 from __future__ import annotations
@@ -145,6 +147,7 @@ class _Replay:
 
     margins: np.ndarray  # (checked, n_out)
     met: list[tuple[int, ...]]  # modes met per checked step
+    depth: list[int]  # steps since the replay (re)started, per checked step
     out_of_domain: bool
     unchecked: int
 
@@ -196,19 +199,39 @@ class _OpenLoop:
 
 def _replay(ol: _OpenLoop, X: np.ndarray, Y: np.ndarray, rows: np.ndarray, bounds: np.ndarray,
             alg: ZonotopePWA) -> _Replay:
+    """Replay one window; where the reach set leaves the domain, restart from the measured state there.
+
+    A restarted replay is a shorter window from a measured state, so nothing
+    is assumed; a row whose own measured regressors lie outside the domain
+    cannot be checked and is counted as such.
+    """
+    margins, met, depth = [], [], []
+    left, unchecked = False, 0
+    j, start = 0, 0
     Z = ol.start(X, rows[0])
-    margins, met = [], []
-    for j, row in enumerate(rows):
+    while j < rows.size:
+        row = rows[j]
         try:
             Z, modes = successor_modes(ol.loop(row, bounds), Z, j, alg.refine_pieces)
         except ModelDomainError:
-            return _Replay(np.array(margins).reshape(-1, Y.shape[1]), met, True, rows.size - j)
+            left = True
+            if j == start:          # the measured point itself is outside: skip the row
+                unchecked += 1
+                j += 1
+                start = j
+            else:                   # the reach set grew outside: restart from the measured state here
+                start = j
+            if j < rows.size:
+                Z = ol.start(X, rows[j])
+            continue
         Z = compact(Z, alg)
         rad = np.abs(Z.generators).sum(axis=1)
         y = Y[row]
         margins.append(np.minimum(y - (Z.center - rad), (Z.center + rad) - y))
         met.append(modes)
-    return _Replay(np.array(margins).reshape(-1, Y.shape[1]), met, False, 0)
+        depth.append(j - start)
+        j += 1
+    return _Replay(np.array(margins).reshape(-1, Y.shape[1]), met, depth, left, unchecked)
 
 
 def _windows(segment: np.ndarray, horizon: int) -> list[np.ndarray]:
@@ -286,7 +309,7 @@ def check_conformance(model, X: ArrayLike, Y: ArrayLike, segment: ArrayLike, *, 
         need = np.zeros_like(bounds)
         for r in replays:
             for j in np.flatnonzero((r.margins < 0).any(axis=1)):
-                deficit = np.maximum(-r.margins[j], 0.0) / (j + 1)
+                deficit = np.maximum(-r.margins[j], 0.0) / (r.depth[j] + 1)
                 for i in r.met[j]:
                     need[i] = np.maximum(need[i], deficit)
         grow = need > 0

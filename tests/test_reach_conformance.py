@@ -133,6 +133,10 @@ def test_leaving_the_domain_is_counted_not_dropped():
     res = check_conformance(model, X, Y, S, horizon=40)
     assert res.out_of_domain > 0 and res.unchecked > 0
     assert res.samples + res.unchecked == 800 and res.coverage == res.samples / 800
+    # replays that grow out of the domain restart from the measured state: only rows whose own
+    # regressors lie outside the domain stay unchecked
+    outside = np.any((X < model.domain_lo) | (X > model.domain_hi), axis=1)
+    assert res.unchecked == int(outside.sum())
     assert res.worst_margin >= 0 and not res.conformant  # what could be checked is inside, the rest is unknown
     d = res.to_dict()
     assert d["out_of_domain"] == res.out_of_domain and d["conformant"] is False
