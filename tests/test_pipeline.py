@@ -151,3 +151,14 @@ def test_report_opens_in_headless_chromium_with_every_image(run_dir: Path) -> No
     assert title.startswith("quadid run")
     assert len(images) >= 6
     assert all(img["ok"] for img in images), [img for img in images if not img["ok"]]
+
+
+def test_a_folder_of_logs_expands_to_its_flight_logs(tmp_path: Path) -> None:
+    from ident.errors import IdentError
+    from quadid.cli.run import _expand
+
+    logs = _expand((str(REPO / "logs"),))
+    assert [Path(p).name for p in logs] == ["cf21-chirp.usd", "cf21-hover.csv", "cf21-multisine.usd"]
+    (tmp_path / "notes.txt").write_text("not a log")
+    with pytest.raises(IdentError, match="no flight log"):
+        _expand((str(tmp_path),))

@@ -32,7 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("logs", nargs="*", metavar="LOG",
-                   help=f"flight logs (default: the shipped samples {', '.join(SAMPLE_LOGS)})")
+                   help="flight logs, or folders of them (every file of a known log format, except the "
+                        f"simulator's *.truth.* files); default: the shipped samples {', '.join(SAMPLE_LOGS)}")
     p.add_argument("--thrust-stand", nargs="+", default=[], metavar="CSV", help="thrust-stand tables")
     p.add_argument("--nominal", default=None, help=f"nominal model of the logged vehicle [{NOMINAL}]")
     p.add_argument("--paper", default=None, help=f"the reference paper's model, verified alongside [{PAPER}]")
@@ -58,6 +59,32 @@ def _out_dir(args: argparse.Namespace) -> Path:
     return previous[-1] if previous else runs / dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
 
 
+def _expand(paths: tuple[str, ...]) -> tuple[str, ...]:
+    """Files as given; each folder replaced by its flight logs, sorted (ground-truth files left out)."""
+    from ident.errors import LogFormatError
+    from ident.readers import detect_format
+
+    out: list[str] = []
+    for path in paths:
+        folder = Path(path)
+        if not folder.is_dir():
+            out.append(path)
+            continue
+        found = []
+        for f in sorted(folder.iterdir()):
+            if not f.is_file() or ".truth." in f.name:
+                continue
+            try:
+                detect_format(f)
+            except LogFormatError:
+                continue
+            found.append(str(f))
+        if not found:
+            raise IdentError(f"{folder}: no flight log in this folder")
+        out.extend(found)
+    return tuple(out)
+
+
 def _modes(text: str) -> str | int:
     if text == "auto":
         return text
@@ -71,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the pipeline; exit 0 when it completes (whatever the verdicts), 1 on an error."""
     from quadid.pipeline.run import DEFAULT_X0, RunOptions, run_pipeline
 
-    logs = tuple(args.logs) or SAMPLE_LOGS
+    logs = _expand(tuple(args.logs)) if args.logs else SAMPLE_LOGS
     missing = [p for p in logs + tuple(args.validate) + tuple(args.thrust_stand) if not Path(p).is_file()]
     if missing:
         hint = " (the sample logs are found relative to the repository root)" if not args.logs else ""
