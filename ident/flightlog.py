@@ -170,6 +170,54 @@ class Stream:
         }
 
 
+@dataclass(frozen=True)
+class ColumnPlan:
+    """How :func:`make_stream` turns one raw variable into a column.
+
+    Attributes
+    ----------
+    column
+        The column's description.
+    scale
+        Factor to the column's unit, applied in float64 (the column is then
+        float64); ``None`` when the values are kept as they are, in their dtype.
+    """
+
+    column: Column
+    scale: float | None
+
+
+def plan_columns(raw_dtypes: Mapping[str, np.dtype], signals: Mapping[str, SignalSpec]) -> tuple[ColumnPlan, ...]:
+    """The columns :func:`make_stream` builds from raw variables of the given dtypes.
+
+    Parameters
+    ----------
+    raw_dtypes
+        File variable name -> dtype of its raw values, in file order.
+    signals
+        File variable name -> canonical signal, as for :func:`make_stream`.
+
+    Returns
+    -------
+    tuple of ColumnPlan
+        One per raw variable, in order.
+    """
+    plans: list[ColumnPlan] = []
+    taken: set[str] = set()
+    for raw, dtype in raw_dtypes.items():
+        spec = signals.get(raw)
+        if spec is not None and spec.name not in taken:
+            convert = spec.scale != 1.0 or not np.issubdtype(dtype, np.number)
+            plan = ColumnPlan(Column(spec.name, spec.unit, raw), spec.scale if convert else None)
+        else:
+            key = f"raw.{raw}" if raw in CANONICAL_UNITS else raw
+            key = key if key not in taken else f"{key}#{len(plans)}"
+            plan = ColumnPlan(Column(key, "", raw), None)
+        taken.add(plan.column.name)
+        plans.append(plan)
+    return tuple(plans)
+
+
 def make_stream(
     name: str,
     t_ns: np.ndarray,
@@ -196,25 +244,18 @@ def make_stream(
     -------
     Stream
     """
-    columns: list[Column] = []
+    arrays = {raw: np.asarray(array) for raw, array in raw_columns.items()}
+    plans = plan_columns({raw: arr.dtype for raw, arr in arrays.items()}, signals)
     values: dict[str, np.ndarray] = {}
-    for raw, array in raw_columns.items():
-        spec = signals.get(raw)
-        arr = np.asarray(array)
-        if spec is not None and spec.name not in values:
-            if spec.scale != 1.0 or not np.issubdtype(arr.dtype, np.number):
-                arr = np.multiply(arr, spec.scale, dtype=np.float64)
-            key = spec.name
-            columns.append(Column(key, spec.unit, raw))
-        else:
-            key = f"raw.{raw}" if raw in CANONICAL_UNITS else raw
-            key = key if key not in values else f"{key}#{len(columns)}"
-            columns.append(Column(key, "", raw))
+    for plan, (raw, array) in zip(plans, raw_columns.items()):
+        arr = arrays[raw]
+        if plan.scale is not None:
+            arr = np.multiply(arr, plan.scale, dtype=np.float64)
         if arr is array or arr.base is not None:
             arr = np.array(arr)          # a private, contiguous copy
         arr.flags.writeable = False      # so Stream keeps it without copying again
-        values[key] = arr
-    return Stream(name, t_ns, tuple(columns), values)
+        values[plan.column.name] = arr
+    return Stream(name, t_ns, tuple(plan.column for plan in plans), values)
 
 
 def _file_stem(stream_name: str) -> str:
