@@ -5,7 +5,18 @@ Prints one table per example. Columns: one-step FIT % on the training data
 misclassification % on the validation set (identified region's affine map is
 not the true one), parameter error max_i ||theta_i_hat - theta_i|| / ||theta_i||,
 chosen (fixed or auto) vs true number of regions and of parameter sets, fit
-time. Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real]``.
+time; then the FIT gaps (true model's FIT minus the model's, in points):
+``trGap`` on the training data, ``vaGap`` on the validation data, and the
+decomposition of the validation gap: ``gTR`` with the TRUE regions and the
+estimated parameters, ``gER`` with the estimated regions and the TRUE
+parameters, ``gOr`` with the true parameters and the regions that the same
+region classifier (:func:`ident.pwa_regions.fit_scores` with the ramp loss)
+learns from the TRUE labels of
+the training samples (the best this classifier can do from these
+samples; a validation sample between two modes' training samples, at a jump,
+is misplaced by any classifier consistent with the training data often enough
+to cost several points at N = 1,000). Summaries give the worst and median
+gaps. Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real]``.
 """
 
 from __future__ import annotations
@@ -15,14 +26,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ident.metrics import fit_percent
 from ident.pwa_examples import Example, match_modes, parameter_error, shared_parameters, three_mode
 from ident.pwa_fit import identify_pwa
+from ident.pwa_regions import fit_scores
 
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "data"
 HEADER = (f"{'example':<14}{'N':>7}{'sigma':>6}{'seed':>5}{'modes':>6}{'K':>3}{'sets':>5}"
-          f"{'trFIT':>7}{'trTrue':>7}{'vaFIT':>7}{'vaTrue':>7}{'mis%':>6}{'perr':>7}{'time_s':>8}")
+          f"{'trFIT':>7}{'trTrue':>7}{'vaFIT':>7}{'vaTrue':>7}{'mis%':>6}{'perr':>7}{'time_s':>8}"
+          f"{'trGap':>7}{'vaGap':>7}{'gTR':>7}{'gER':>7}{'gOr':>7}")
 
 
 def _row(name: str, ex: Example, val: Example, sigma: float, seed: int, modes, true_k: int, true_sets: int) -> dict:
@@ -39,10 +53,91 @@ def _row(name: str, ex: Example, val: Example, sigma: float, seed: int, modes, t
         vat=fit_percent(val.Y, val.y_true)[0], mis=100 * wrong.mean(), perr=parameter_error(th_hat, ex.theta),
         time=elapsed, true_k=true_k, true_sets=true_sets,
     )
+    Xa = np.c_[val.X, np.ones(val.X.shape[0])]
+    nearest = th_hat[np.argmin(np.linalg.norm(ex.theta[:, None] - th_hat[None], axis=2), axis=1)]
+    out["gtr"] = out["vat"] - fit_percent(val.Y, np.sum(Xa * nearest[val.region], axis=1)[:, None])[0]
+    out["ger"] = out["vat"] - fit_percent(val.Y, np.sum(Xa * ex.theta[mapped], axis=1)[:, None])[0]
+    out["gor"] = out["vat"] - fit_percent(val.Y, np.sum(Xa * ex.theta[_oracle_regions(ex, val)], axis=1)[:, None])[0]
     print(f"{name:<14}{out['N']:>7}{sigma:>6.2f}{seed:>5}{out['modes']:>6}{out['K']:>3}{out['sets']:>5}"
           f"{out['tr']:>7.2f}{out['trt']:>7.2f}{out['va']:>7.2f}{out['vat']:>7.2f}{out['mis']:>6.2f}"
-          f"{out['perr']:>7.3f}{elapsed:>8.2f}", flush=True)
+          f"{out['perr']:>7.3f}{elapsed:>8.2f}{out['trt'] - out['tr']:>7.2f}{out['vat'] - out['va']:>7.2f}"
+          f"{out['gtr']:>7.2f}{out['ger']:>7.2f}{out['gor']:>7.2f}", flush=True)
     return out
+
+
+def _oracle_regions(ex: Example, val: Example) -> np.ndarray:
+    """True region of each validation sample as predicted by the region classifier
+    trained on the TRUE labels of the training samples (scaled as in identify_pwa)."""
+    mean, scale = ex.X.mean(axis=0), ex.X.std(axis=0)
+    Xs, Vs = (ex.X - mean) / scale, (val.X - mean) / scale
+    near = ex.region[np.asarray(cKDTree(Xs).query(Xs, k=min(8, Xs.shape[0]))[1])]
+    boundary = np.any(near != near[:, :1], axis=1)
+    K = int(ex.region.max()) + 1
+    W, b = fit_scores(Xs, ex.region, K, boundary=boundary, ramp=2.0)
+    return np.argmax(Vs @ W.T + b, axis=1)
+
+
+def _side_probability(pos: np.ndarray, neg: np.ndarray, V: np.ndarray, n_angles: int = 3600) -> np.ndarray:
+    """For 2-D points: the fraction of the lines separating ``pos`` from ``neg`` that put each row of ``V``
+    on the side of ``pos``, under a uniform prior over the lines' angle and offset (the version space)."""
+    ang = np.linspace(0.0, 2.0 * np.pi, n_angles, endpoint=False)
+    D = np.c_[np.cos(ang), np.sin(ang)]
+    lo, hi = (neg @ D.T).max(axis=0), (pos @ D.T).min(axis=0)  # separating offsets: lo < -b < hi
+    ok = hi > lo
+    D, lo, hi = D[ok], lo[ok], hi[ok]
+    frac = np.clip((hi - np.maximum(lo, V @ D.T)) / (hi - lo), 0.0, 1.0)  # V on pos side iff V.d > -b
+    return 1.0 - (frac * (hi - lo)).sum(axis=1) / (hi - lo).sum()
+
+
+def version_space(seeds) -> None:
+    """The 3-mode example at N = 1,000, sigma = 0.1: how well ANY linear region boundary consistent with
+    the TRUE training labels can do on validation data (true parameters, so only region placement counts).
+
+    Each of the two true boundaries is a line in the (scaled) regressor plane; the lines that separate
+    the training samples of the two regions form the version space. ``amb`` counts the validation
+    samples on which these lines disagree (no method can place them from these samples); ``gAll`` is
+    the validation FIT gap if all of them are misplaced, ``gGibbs`` the gap of the expected SSE of a
+    line drawn at random from the version space, ``gCentre`` the gap of the majority vote (the
+    Bayes-optimal placement under a uniform prior over the version space), ``gLP`` that of the
+    max-margin LP alone and ``gOr`` that of the LP with the ramp loss (identify_pwa's region
+    classifier), all from the true labels.
+    """
+    print("\nversion space of the region boundaries, 3-mode N=1000 sigma=0.1 (true labels, true parameters)")
+    print(f"{'seed':>5}{'amb':>5}{'gAll':>7}{'gGibbs':>8}{'gCentre':>8}{'gLP':>7}{'gOr':>7}")
+    rows = []
+    for seed in seeds:
+        ex, val = three_mode(1000, 0.1, seed), three_mode(1000, 0.1, seed + 100)
+        mean, scale = ex.X.mean(axis=0), ex.X.std(axis=0)
+        Xs, Vs = (ex.X - mean) / scale, (val.X - mean) / scale
+        p0 = _side_probability(Xs[ex.region == 0], Xs[ex.region == 1], Vs)  # P(region 0 side of boundary 0|1)
+        p2 = _side_probability(Xs[ex.region == 2], Xs[ex.region == 1], Vs)  # P(region 2 side of boundary 1|2)
+        P = np.c_[p0, (1 - p0) * (1 - p2), (1 - p0) * p2]
+        pred = np.c_[val.X, np.ones(val.X.shape[0])] @ ex.theta.T  # (M, 3) every true map
+        vat = fit_percent(val.Y, val.y_true[:, None])[0]
+        r2 = (val.Y - pred) ** 2
+        sst = np.sum((val.Y - val.Y.mean()) ** 2)
+        rows_ = np.arange(val.X.shape[0])
+        amb = np.flatnonzero(P[rows_, val.region] < 1 - 1e-9)
+        alt = np.argmax(np.where(np.eye(3, dtype=bool)[val.region], -1.0, P), axis=1)  # likeliest wrong region
+        wrong = val.region.copy()
+        wrong[amb] = alt[amb]
+        g_all = vat - fit_percent(val.Y, pred[rows_, wrong][:, None])[0]
+        g_gibbs = vat - 100 * (1 - np.sqrt(np.sum(P * r2) / sst))
+        g_centre = vat - fit_percent(val.Y, pred[rows_, np.argmax(P, axis=1)][:, None])[0]
+        W, b = fit_scores(Xs, ex.region, 3)
+        g_lp = vat - fit_percent(val.Y, pred[rows_, np.argmax(Vs @ W.T + b, axis=1)][:, None])[0]
+        g_or = vat - fit_percent(val.Y, pred[rows_, _oracle_regions(ex, val)][:, None])[0]
+        rows.append((amb.size, g_all, g_gibbs, g_centre, g_lp, g_or))
+        print(f"{seed:>5}{amb.size:>5}{g_all:>7.2f}{g_gibbs:>8.2f}{g_centre:>8.2f}{g_lp:>7.2f}{g_or:>7.2f}",
+              flush=True)
+    a = np.array(rows)
+
+    def stats(col: int) -> str:
+        return f"{a[:, col].mean():.2f}/{np.median(a[:, col]):.2f}/{a[:, col].max():.2f}"
+
+    print(f"  summary version space: mean/median/worst gap: random consistent line {stats(2)}, centre "
+          f"{stats(3)}, max-margin LP {stats(4)}, identify_pwa's classifier {stats(5)}; ambiguous "
+          f"validation samples median {np.median(a[:, 0]):.0f} of 1000")
 
 
 def _summary(rows: list[dict], label: str) -> None:
@@ -52,9 +147,14 @@ def _summary(rows: list[dict], label: str) -> None:
     dtr = np.array([r["trt"] - r["tr"] for r in rows])
     dva = np.array([r["vat"] - r["va"] for r in rows])
     right = sum(r["K"] == r["true_k"] for r in rows)
+    dec = {key: np.array([r[key] for r in rows]) for key in ("gtr", "ger", "gor")}
     print(f"  summary {label}: max mis {mis.max():.2f} %, worst train FIT gap {dtr.max():.2f}, "
           f"worst validation FIT gap {dva.max():.2f}, median validation gap {np.median(dva):.2f}, "
-          f"right K {right}/{len(rows)}, max time {max(r['time'] for r in rows):.2f} s")
+          f"right K {right}/{len(rows)}, max time {max(r['time'] for r in rows):.2f} s, "
+          f"median train FIT gap {np.median(dtr):.2f}; validation gap worst/median with true regions "
+          f"{dec['gtr'].max():.2f}/{np.median(dec['gtr']):.2f}, with true parameters "
+          f"{dec['ger'].max():.2f}/{np.median(dec['ger']):.2f}, true parameters and regions from true labels "
+          f"{dec['gor'].max():.2f}/{np.median(dec['gor']):.2f}")
 
 
 def pick_and_place(path: Path) -> None:
@@ -111,10 +211,15 @@ def main() -> None:
     ap.add_argument("--skip-auto", action="store_true", help="skip the --modes auto runs")
     ap.add_argument("--no-real", action="store_true", help="skip the real data (pick-and-place, flights)")
     ap.add_argument("--rates-only", action="store_true", help="only the rate-dynamics comparison")
+    ap.add_argument("--version-space", type=int, metavar="SEEDS", default=0,
+                    help="only the version-space analysis of the 3-mode example's boundaries, on SEEDS seeds")
     args = ap.parse_args()
     seeds = range(3) if args.quick else range(10)
     if args.rates_only:
         _rates(args)
+        return
+    if args.version_space:
+        version_space(range(args.version_space))
         return
 
     print("3-mode PWARX example (Ferrari-Trecate et al. 2003), fixed K = 3")

@@ -21,7 +21,14 @@
    the boundary is free to go where the rest of the data puts it. This is
    the refinement that turns the clustering's labels, right in the bulk but
    blurred along the boundaries (mixed local sets), into regions whose
-   training misclassification is near zero;
+   training misclassification is near zero. The last classifier's loss is a
+   ramp (a capped hinge), so one noisy label deep inside another region is
+   given up instead of dragging the boundary over the samples near it. The
+   one-step FIT on *new* samples stays a few points below the true model's at
+   N = 1,000: the handful of new samples that fall in the gaps between two
+   modes' training samples, at a jump of the map, cannot be placed by any
+   classifier consistent with the training data
+   (``python -m benchmarks.pwa --version-space 10``);
 4. the polyhedral partition of the domain box from the classifier's argmax,
    regions without interior dropped, and final least squares per region;
 5. parameter sharing: pairs of regions whose joint least-squares fit is not
@@ -144,6 +151,18 @@ def _relabel(labels: np.ndarray) -> tuple[np.ndarray, int]:
     return new.astype(np.int64), used.size
 
 
+def normalised_errors(Xa: np.ndarray, Y: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+    """``(N, K)`` error ``e_kj = sum_o r_kjo^2 / sigma_o^2`` of every mode on every sample.
+
+    ``sigma_o`` is a robust noise scale: the median of the best-mode squared
+    residuals over the median of chi-square(1).
+    """
+    r2 = (Y[:, None, :] - np.einsum("np,kpo->nko", Xa, thetas)) ** 2
+    floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny)
+    sigma2 = np.maximum(np.median(np.min(r2, axis=1), axis=0) / 0.4549, floor)
+    return np.sum(r2 / sigma2, axis=2)
+
+
 def decisive_relabel(
     Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, thetas: np.ndarray, gap: float, allowed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -164,11 +183,7 @@ def decisive_relabel(
         New labels and ``(N, K)`` costs ``clip(e_kj - e_k,label, 0, gap) / gap``
         of putting each sample in each other mode, for :func:`fit_scores`.
     """
-    pred = np.einsum("np,kpo->nko", Xa, thetas)
-    r2 = (Y[:, None, :] - pred) ** 2
-    floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny)
-    sigma2 = np.maximum(np.median(np.min(r2, axis=1), axis=0) / 0.4549, floor)
-    e = np.sum(r2 / sigma2, axis=2)
+    e = normalised_errors(Xa, Y, thetas)
     best = np.argmin(np.where(allowed, e, np.inf), axis=1)
     rows = np.arange(e.shape[0])
     new = np.where(e[rows, labels] - e[rows, best] >= gap, best, labels)
@@ -218,6 +233,7 @@ def _fit_fixed(
     wide = np.asarray(wide).reshape(Xs.shape[0], -1)
     nb = wide[:, :c]
     radius = 2.0 * np.asarray(dist).reshape(Xs.shape[0], -1)[:, min(c, wide.shape[1]) - 1]
+    last = None
     for _ in range(refine):
         K = W.shape[0]
         if K == 1:
@@ -235,10 +251,16 @@ def _fit_fixed(
         isolated = ~np.any(new[wide[:, 1:]] == new[:, None], axis=1)
         costs[isolated] = 0.0
         W, b, region = _regions(Xs, *fit_scores(Xs, new, K, costs=costs, boundary=boundary, rng=rng))
+        last = (new, K, costs, boundary)
         changed = np.count_nonzero(region != labels)
         labels = region
         if changed <= 1e-4 * labels.size:  # converged (at most 1 in 10,000 samples moved)
             break
+    if last is not None:
+        # The converged labels once more, with the ramp loss: a label deep inside another
+        # region no longer drags the boundary (the plain hinge in the passes is cheaper).
+        new, K, costs, boundary = last
+        W, b, labels = _regions(Xs, *fit_scores(Xs, new, K, costs=costs, boundary=boundary, ramp=2.0, rng=rng))
     return _Partition(W=W, b=b), labels
 
 

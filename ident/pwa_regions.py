@@ -37,6 +37,8 @@ def fit_scores(
     boundary: np.ndarray | None = None,
     l1: float = 1e-6,
     max_samples: int = 20_000,
+    ramp: float | None = None,
+    ramp_passes: int = 1,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Affine scores of a multicategory linear classifier (1-norm MSVM, one LP).
@@ -75,6 +77,16 @@ def fit_scores(
     max_samples
         At most this many samples enter the LP (the boundary samples, then a
         random draw of the others), which bounds its cost on large data.
+    ramp, ramp_passes
+        Ramp loss (Collobert, Sinz, Weston and Bottou, ICML 2006): the hinge
+        of a sample is capped at ``ramp`` (in margins: 2 is one margin width
+        on the wrong side), solved by the concave-convex procedure, up to
+        ``ramp_passes`` re-solves in which the rows whose slack exceeds
+        ``ramp`` cost nothing. A hinge grows with the distance to the right
+        side, so one label deep inside another region (a noisy sample that
+        a neighbouring mode happens to predict decisively better) would drag
+        the boundary over the several samples near it; the ramp lets the
+        classifier give such a label up. ``None`` (default): plain hinge, one LP.
 
     Returns
     -------
@@ -134,10 +146,19 @@ def fit_scores(
                           shape=(R, 2 * nW + K + R))
     cost = np.concatenate([np.full(2 * nW, l1), np.zeros(K), ckj * (N / K) / counts[iis]])
     bounds = [(0, None)] * (2 * nW) + [(None, None)] * K + [(0, None)] * R
-    res = linprog(cost, A_ub=A, b_ub=-np.ones(R), bounds=bounds, method="highs")
-    if res.status != 0:
-        raise FitError(f"region classifier LP failed: {res.message}")
-    x = res.x
+    dropped = np.zeros(R, dtype=bool)
+    for _ in range(1 + (ramp_passes if ramp is not None else 0)):
+        res = linprog(np.where(np.r_[np.zeros(2 * nW + K, dtype=bool), dropped], 0.0, cost), A_ub=A,
+                      b_ub=-np.ones(R), bounds=bounds, method="highs")
+        if res.status != 0:
+            raise FitError(f"region classifier LP failed: {res.message}")
+        x = res.x
+        if ramp is None:
+            break
+        far = x[2 * nW + K :] > ramp
+        if np.array_equal(far, dropped):
+            break
+        dropped = far
     W = (x[:nW] - x[nW : 2 * nW]).reshape(K, n)
     b = x[2 * nW : 2 * nW + K]
     return W, b

@@ -17,7 +17,7 @@ def _misclassified(fit, ex) -> float:
     return float(np.mean(np.any(ex.theta[mapped] != ex.theta[ex.region], axis=1)))
 
 
-@pytest.mark.parametrize("seed", [0, 3])
+@pytest.mark.parametrize("seed", [0, 3, 25])  # 25: a noisy label deep in another region (ramp loss)
 def test_three_mode_example(seed):
     ex = three_mode(1000, 0.1, seed)
     fit = identify_pwa(ex.X, ex.Y, n_modes=3, random_state=seed)
@@ -96,3 +96,4 @@ def test_identified_regions_partition_the_box():
     assert np.all(inside >= 1)  # no holes
     assert np.mean(inside == 1) > 0.999  # overlaps only on shared faces (measure zero)
     assert np.all(model.mode_of(P) >= 0)
+
