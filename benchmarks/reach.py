@@ -25,7 +25,8 @@ import time
 import numpy as np
 
 from ident.control import design_rate
-from ident.pwa import PWAModel, PWAMode
+from ident.pwa import PWAModel
+from ident.pwa_examples import slab_rate_model
 from reach.algorithms import TaylorZonotope
 from reach.continuous import AffineInclusion, flowpipe
 from reach.controller import pwa_loop, rate_loop
@@ -127,24 +128,9 @@ def table_interval(hylaa: bool, hylaa_step: float) -> None:
           f"(Hylaa's sets are at the step instants only; quadid's cover every time interval)")
 
 
-def rate_pwa(n_regions: int, dt: float = 0.01, residual: float = 1e-3) -> PWAModel:
-    """Euler steps of ``J w' = tau`` with an input gain varying across slabs of p, plus a vbat term."""
-    lo = np.array([-1.5, -1.5, -1.5, -2e-3, -2e-3, -4e-3, 3.5])
-    hi = np.array([1.5, 1.5, 1.5, 2e-3, 2e-3, 4e-3, 4.2])
-    edges = np.linspace(lo[0], hi[0], n_regions + 1)
-    modes = []
-    for i in range(n_regions):
-        theta = np.zeros((8, 3))
-        theta[:3, :3] = np.eye(3)
-        theta[3:6, :3] = np.diag((1.0 + 0.1 * np.sin(1.7 * i)) * dt / J)
-        theta[6, :] = 1e-4
-        theta[7, :] = -3.85e-4
-        H = np.zeros((2, 7))
-        H[0, 0], H[1, 0] = 1.0, -1.0
-        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
-                             residual_max=np.full(3, residual), residual_rms=np.full(3, residual / 3)))
-    return PWAModel(regressors=("p", "q", "r", "tau_phi", "tau_theta", "tau_psi", "vbat"), outputs=("p", "q", "r"),
-                    dt=dt, modes=tuple(modes), domain_lo=lo, domain_hi=hi)
+def rate_pwa(n_regions: int = 2, dt: float = 0.01, residual: float = 1e-3) -> PWAModel:
+    """The slab rate model of :func:`ident.pwa_examples.slab_rate_model` on the paper's J."""
+    return slab_rate_model(n_regions, J, dt, residual)
 
 
 def table_pwa() -> None:

@@ -9,6 +9,8 @@
 * :func:`shared_parameters` — ``y = u + 0.2`` for ``u <= -1`` and ``u >= 2``,
   ``y = -u + 2`` between: one affine map on two separate regions (not convex),
   ``u`` uniform in ``[-4, 4]``, noise variance 0.01 by default.
+* :func:`slab_rate_model` — a rate-dynamics PWA model with known regions, for
+  the verification of sampled PWA closed loops.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .pwa import PWAMode, PWAModel
 
 #: True parameters of :func:`three_mode`, one row per mode: (a, b, c) of ``y = a y_{k-1} + b u_{k-1} + c``.
 THREE_MODE_THETA = np.array([[-0.4, 1.0, 1.5], [0.5, -1.0, -0.5], [-0.3, 0.5, -1.7]])
@@ -97,3 +101,30 @@ def parameter_error(theta_hat: np.ndarray, theta_true: np.ndarray) -> float:
     compared with its nearest identified parameter vector."""
     d = np.linalg.norm(theta_true[:, None, :] - theta_hat[None, :, :], axis=2)
     return float(np.max(np.min(d, axis=1) / np.linalg.norm(theta_true, axis=1)))
+
+
+def slab_rate_model(n_regions: int, J: np.ndarray, dt: float = 0.01, residual: float = 1e-3) -> PWAModel:
+    """A rate-dynamics PWA model with known regions, for verification tests and benchmarks.
+
+    Euler steps of ``J w' = tau`` (regressors p, q, r, the three torques and
+    vbat; outputs the next p, q, r) whose input gain varies across
+    ``n_regions`` slabs of p, with a small vbat term and a constant; every
+    mode's residual bound is ``residual``.
+    """
+    lo = np.array([-1.5, -1.5, -1.5, -2e-3, -2e-3, -4e-3, 3.5])
+    hi = np.array([1.5, 1.5, 1.5, 2e-3, 2e-3, 4e-3, 4.2])
+    edges = np.linspace(lo[0], hi[0], n_regions + 1)
+    inertia = np.asarray(J, dtype=float).reshape(3)
+    modes = []
+    for i in range(n_regions):
+        theta = np.zeros((8, 3))
+        theta[:3, :3] = np.eye(3)
+        theta[3:6, :3] = np.diag((1.0 + 0.1 * np.sin(1.7 * i)) * dt / inertia)
+        theta[6, :] = 1e-4
+        theta[7, :] = -3.85e-4
+        H = np.zeros((2, 7))
+        H[0, 0], H[1, 0] = 1.0, -1.0
+        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
+                             residual_max=np.full(3, residual), residual_rms=np.full(3, residual / 3)))
+    return PWAModel(regressors=("p", "q", "r", "tau_phi", "tau_theta", "tau_psi", "vbat"), outputs=("p", "q", "r"),
+                    dt=dt, modes=tuple(modes), domain_lo=lo, domain_hi=hi)
