@@ -25,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from ident.modelio import load_model
-from ident.pwa import PWAMode, PWAModel
+from ident.pwa import PWAModel
+from ident.pwa_examples import excited_flights, gain_slab_model
 from ident.rate_regressors import rate_data, rate_design
 from ident.readers import read_log
 from reach.conformance import check_conformance
@@ -38,39 +39,12 @@ BOUND = 2e-3
 
 def synthetic_model() -> PWAModel:
     """Three modes in slabs of ``p``: torque gain +-15 %, small coupling and offsets, residual bound ``BOUND``."""
-    lo = np.array([-4.0, -4.0, -4.0, -6e-3, -6e-3, -6e-3])
-    edges = [-4.0, -0.4, 0.4, 4.0]
-    modes = []
-    for i in range(3):
-        theta = np.zeros((7, 3))
-        theta[:3, :3] = np.eye(3) * (1 - 0.01 * i)
-        theta[0, 1] = 0.002 * (i - 1)
-        theta[3:6, :3] = np.diag((1 + 0.15 * (i - 1)) * DT / J)
-        theta[6] = [1e-3 * (i - 1), -5e-4, 2e-4]
-        H = np.zeros((2, 6))
-        H[0, 0], H[1, 0] = 1.0, -1.0
-        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
-                             residual_max=np.full(3, BOUND), residual_rms=np.full(3, BOUND / 2)))
-    return PWAModel(("p", "q", "r", "tau_phi", "tau_theta", "tau_psi"), ("p", "q", "r"), DT, tuple(modes), lo, -lo)
+    return gain_slab_model(3, BOUND, 4.0, J, DT)
 
 
 def synthetic_flights(model: PWAModel, noise: float, n: int, seed: int = 0):
     """Rate feedback plus multisine torques, 4 flights, uniform noise in ``[-noise, noise]``."""
-    rng = np.random.default_rng(seed)
-    X, Y, S = [], [], []
-    per = n // 4
-    t = np.arange(per) * DT
-    for s in range(4):
-        y = rng.uniform(-0.5, 0.5, 3)
-        f, ph = rng.uniform(0.3, 3, (3, 3)), rng.uniform(0, 6, (3, 3))
-        exc = np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None]).sum(axis=2) * J * 30
-        for k in range(per):
-            phi = np.r_[y, -85.0 * J * y + exc[k]]
-            y = model.predict(phi[None])[0] + rng.uniform(-noise, noise, 3)
-            X.append(phi)
-            Y.append(y)
-            S.append(s)
-    return np.array(X), np.array(Y), np.array(S)
+    return excited_flights(model, noise, n, 4, seed, J)
 
 
 def cases():

@@ -128,3 +128,56 @@ def slab_rate_model(n_regions: int, J: np.ndarray, dt: float = 0.01, residual: f
                              residual_max=np.full(3, residual), residual_rms=np.full(3, residual / 3)))
     return PWAModel(regressors=("p", "q", "r", "tau_phi", "tau_theta", "tau_psi", "vbat"), outputs=("p", "q", "r"),
                     dt=dt, modes=tuple(modes), domain_lo=lo, domain_hi=hi)
+
+
+def gain_slab_model(n_modes: int = 3, bound: float = 2e-3, rate_lim: float = 4.0,
+                    J: np.ndarray = (1.66e-5, 1.66e-5, 2.93e-5), dt: float = 0.01) -> PWAModel:
+    """Rate dynamics with a mode-dependent torque gain (+-15 %), small coupling and offsets, in slabs of p.
+
+    Regressors p, q, r and the three torques; outputs the next p, q, r; every
+    mode's residual bound is ``bound``; the domain is ``|rates| <= rate_lim``,
+    ``|torques| <= 6e-3``. For conformance tests and benchmarks.
+    """
+    inertia = np.asarray(J, dtype=float).reshape(3)
+    lo = np.array([-rate_lim, -rate_lim, -rate_lim, -6e-3, -6e-3, -6e-3])
+    edges = np.r_[-rate_lim, np.linspace(-0.4, 0.4, n_modes - 1), rate_lim] if n_modes > 1 else [-rate_lim, rate_lim]
+    modes = []
+    for i in range(n_modes):
+        theta = np.zeros((7, 3))
+        theta[:3, :3] = np.eye(3) * (1 - 0.01 * i)
+        theta[0, 1] = 0.002 * (i - 1)
+        theta[3:6, :3] = np.diag((1 + 0.15 * (i - 1)) * dt / inertia)
+        theta[6] = [1e-3 * (i - 1), -5e-4, 2e-4]
+        H = np.zeros((2, 6))
+        H[0, 0], H[1, 0] = 1.0, -1.0
+        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
+                             residual_max=np.full(3, bound), residual_rms=np.full(3, bound / 2)))
+    return PWAModel(("p", "q", "r", "tau_phi", "tau_theta", "tau_psi"), ("p", "q", "r"), dt, tuple(modes), lo, -lo)
+
+
+def excited_flights(model: PWAModel, noise: float, n: int = 2000, n_seg: int = 4, seed: int = 0,
+                    J: np.ndarray = (1.66e-5, 1.66e-5, 2.93e-5)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-loop-like flights of a rate model: rate feedback plus multisine torques, uniform noise.
+
+    Returns
+    -------
+    X, Y, segment
+        Regressors (rates, torques), next-step rates with noise uniform in
+        ``[-noise, noise]``, and the flight index of each row (``n_seg`` flights).
+    """
+    inertia = np.asarray(J, dtype=float).reshape(3)
+    rng = np.random.default_rng(seed)
+    X, Y, S = [], [], []
+    per = n // n_seg
+    t = np.arange(per) * model.dt
+    for s in range(n_seg):
+        y = rng.uniform(-0.5, 0.5, 3)
+        f, ph = rng.uniform(0.3, 3, (3, 3)), rng.uniform(0, 6, (3, 3))
+        exc = np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None]).sum(axis=2) * inertia * 30
+        for k in range(per):
+            phi = np.r_[y, -85.0 * inertia * y + exc[k]]
+            y = model.predict(phi[None])[0] + rng.uniform(-noise, noise, 3)
+            X.append(phi)
+            Y.append(y)
+            S.append(s)
+    return np.array(X), np.array(Y), np.array(S)

@@ -8,53 +8,23 @@ import numpy as np
 import pytest
 
 from ident.modelio import load_model, save_model
-from ident.pwa import PWAMode, PWAModel
+from ident.pwa import PWAModel
+from ident.pwa_examples import excited_flights, gain_slab_model
 from reach.algorithms import ZonotopePWA
 from reach.conformance import check_conformance
 from reach.errors import SpecificationError
 
-REGS = ("p", "q", "r", "tau_phi", "tau_theta", "tau_psi")
 J = np.array([1.66e-5, 1.66e-5, 2.93e-5])
 DT = 0.01
 BOUND = 2e-3
 
 
 def known_pwa(bound: float = BOUND, n_modes: int = 3, rate_lim: float = 4.0) -> PWAModel:
-    """Rate dynamics with a mode-dependent torque gain, small coupling and offsets, in slabs of ``p``."""
-    lo = np.array([-rate_lim, -rate_lim, -rate_lim, -6e-3, -6e-3, -6e-3])
-    hi = -lo
-    edges = np.r_[-rate_lim, np.linspace(-0.4, 0.4, n_modes - 1), rate_lim] if n_modes > 1 else [-rate_lim, rate_lim]
-    modes = []
-    for i in range(n_modes):
-        theta = np.zeros((7, 3))
-        theta[:3, :3] = np.eye(3) * (1 - 0.01 * i)
-        theta[0, 1] = 0.002 * (i - 1)
-        theta[3:6, :3] = np.diag((1 + 0.15 * (i - 1)) * DT / J)
-        theta[6] = [1e-3 * (i - 1), -5e-4, 2e-4]
-        H = np.zeros((2, 6))
-        H[0, 0], H[1, 0] = 1.0, -1.0
-        modes.append(PWAMode(theta=theta, H=H, h=np.array([edges[i + 1], -edges[i]]),
-                             residual_max=np.full(3, bound), residual_rms=np.full(3, bound / 2)))
-    return PWAModel(REGS, ("p", "q", "r"), DT, tuple(modes), lo, hi)
+    return gain_slab_model(n_modes, bound, rate_lim, J, DT)
 
 
 def flights(model: PWAModel, noise: float, n: int = 2000, n_seg: int = 4, seed: int = 0):
-    """Closed-loop-like flights of ``model`` (rate feedback + multisine torques) with uniform noise in ``[-noise, noise]``."""
-    rng = np.random.default_rng(seed)
-    X, Y, S = [], [], []
-    per = n // n_seg
-    t = np.arange(per) * DT
-    for s in range(n_seg):
-        y = rng.uniform(-0.5, 0.5, 3)
-        f, ph = rng.uniform(0.3, 3, (3, 3)), rng.uniform(0, 6, (3, 3))
-        exc = np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None]).sum(axis=2) * J * 30
-        for k in range(per):
-            phi = np.r_[y, -85.0 * J * y + exc[k]]
-            y = model.predict(phi[None])[0] + rng.uniform(-noise, noise, 3)
-            X.append(phi)
-            Y.append(y)
-            S.append(s)
-    return np.array(X), np.array(Y), np.array(S)
+    return excited_flights(model, noise, n, n_seg, seed, J)
 
 
 @pytest.fixture(scope="module")
