@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import struct
@@ -18,7 +17,8 @@ from ident.readers import detect_format
 from ident.writers.dataflash import DataFlashType, flight_types, write_dataflash
 from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.tlog import TlogMessage, flight_messages, write_tlog
-from quadid.cli import SUBCOMMANDS, main
+from damage import read_damaged_copies
+from quadid.cli import main
 
 EPOCH_US = 1_700_000_000_000_000
 
@@ -35,33 +35,12 @@ def _as_f32(values: np.ndarray) -> np.ndarray:
 
 
 def _fit_json(path: Path, capsys: pytest.CaptureFixture[str]) -> dict:
-    argv = ["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--json"]
-    if "fit" in SUBCOMMANDS:
-        assert main(argv) == 0
-    else:  # the fit subcommand exists but is not registered yet: run it through its own parser
-        from quadid.cli import fit
-
-        parser = argparse.ArgumentParser()
-        fit.register(parser.add_subparsers(dest="command"))
-        args = parser.parse_args(argv)
-        assert args.func(args) == 0
+    assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--json"]) == 0
     return json.loads(capsys.readouterr().out)
 
 
 def _fuzz(path: Path, tmp_path: Path, fmt: str, seed: int, capfd: pytest.CaptureFixture[str]) -> None:
-    rng = np.random.default_rng(seed)
-    data = path.read_bytes()
-    for trial in range(20):
-        blob = bytearray(data[: int(rng.integers(1, len(data)))] if trial % 3 == 0 else data)
-        for _ in range(int(rng.integers(1, 12))):
-            i = int(rng.integers(0, len(blob)))
-            blob[i] ^= int(rng.integers(1, 256))
-        damaged = tmp_path / f"damaged.{fmt}"
-        damaged.write_bytes(bytes(blob))
-        try:
-            read_log(damaged, format=fmt)
-        except LogFormatError:
-            pass
+    read_damaged_copies(path, tmp_path, fmt, seed)
     captured = capfd.readouterr()
     assert captured.out == "" and captured.err == ""  # pymavlink's prints (Python and C) are silenced
 

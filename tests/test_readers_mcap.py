@@ -19,6 +19,7 @@ from ident.readers.mcap_presets import ros_to_ned_frd_quaternion
 from ident.schema import G0
 from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.mcap import McapChannel, flight_channels, flight_log_vars, write_mcap
+from damage import read_damaged_copies
 from quadid.cli import main
 
 TOPICS = ("/cf1/imu", "/cf1/battery", "/cf1/motors", "/cf1/motors_json")
@@ -261,19 +262,7 @@ def test_not_mcap_and_empty(tmp_path: Path) -> None:
 def test_random_damage_never_raises_anything_else(
     chunked_file: Path, tmp_path: Path, seed: int, capfd: pytest.CaptureFixture[str],
 ) -> None:
-    rng = np.random.default_rng(seed)
-    data = chunked_file.read_bytes()
-    for trial in range(25):
-        blob = bytearray(data[: int(rng.integers(1, len(data)))] if trial % 3 == 0 else data)
-        for _ in range(int(rng.integers(1, 12))):
-            i = int(rng.integers(0, len(blob)))
-            blob[i] ^= int(rng.integers(1, 256))
-        path = tmp_path / "damaged.mcap"
-        path.write_bytes(bytes(blob))
-        try:
-            read_log(path, format="mcap")
-        except LogFormatError:
-            pass
+    read_damaged_copies(chunked_file, tmp_path, "mcap", seed, trials=25)
     captured = capfd.readouterr()
     assert captured.out == "" and captured.err == ""
 

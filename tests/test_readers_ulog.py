@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -15,7 +14,8 @@ from ident.errors import LogFormatError
 from ident.readers import detect_format
 from ident.writers.firmware_vars import random_firmware_log
 from ident.writers.ulog import UlogTopic, flight_topics, write_ulog
-from quadid.cli import SUBCOMMANDS, main
+from damage import read_damaged_copies
+from quadid.cli import main
 
 
 def _frd_f32(log: dict[str, np.ndarray], kind: str, axis: str) -> np.ndarray:
@@ -124,19 +124,7 @@ def test_not_a_ulog(tmp_path: Path) -> None:
 def test_random_damage_never_raises_anything_else(
     written: tuple[Path, dict[str, np.ndarray]], tmp_path: Path, seed: int, capfd: pytest.CaptureFixture[str],
 ) -> None:
-    rng = np.random.default_rng(seed)
-    data = written[0].read_bytes()
-    for trial in range(20):
-        blob = bytearray(data[: int(rng.integers(1, len(data)))] if trial % 3 == 0 else data)
-        for _ in range(int(rng.integers(1, 12))):
-            i = int(rng.integers(0, len(blob)))
-            blob[i] ^= int(rng.integers(1, 256))
-        damaged = tmp_path / "damaged.ulg"
-        damaged.write_bytes(bytes(blob))
-        try:
-            read_log(damaged, format="ulog")
-        except LogFormatError:
-            pass
+    read_damaged_copies(written[0], tmp_path, "ulog", seed)
     captured = capfd.readouterr()
     assert captured.out == "" and captured.err == ""
 
@@ -150,16 +138,7 @@ def test_simulated_flight_goes_through_quadid_fit_like_usd(tmp_path: Path, capsy
     write_ulog(ulg, flight_topics(flight.log))
     docs = []
     for path in (usd, ulg):
-        argv = ["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--json"]
-        if "fit" in SUBCOMMANDS:
-            assert main(argv) == 0
-        else:  # the fit subcommand exists but is not registered yet: run it through its own parser
-            from quadid.cli import fit
-
-            parser = argparse.ArgumentParser()
-            fit.register(parser.add_subparsers(dest="command"))
-            args = parser.parse_args(argv)
-            assert args.func(args) == 0
+        assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--json"]) == 0
         docs.append(json.loads(capsys.readouterr().out))
     ref, got = docs
     assert got["n_modes"] == ref["n_modes"] == 2
