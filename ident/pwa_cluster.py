@@ -271,7 +271,7 @@ def mode_parameters(
 
 def residual_scale(Xa: np.ndarray, Y: np.ndarray, labels: np.ndarray, thetas: np.ndarray) -> np.ndarray:
     """``(K, m)`` residual variance of each mode on its own samples (floored)."""
-    K, m = thetas.shape[0], Y.shape[1]
+    K = thetas.shape[0]
     floor = 1e-12 * (np.var(Y, axis=0) + np.finfo(float).tiny)
     out = np.tile(np.var(Y, axis=0) + floor, (K, 1))
     for i in range(K):
