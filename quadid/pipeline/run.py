@@ -45,7 +45,7 @@ from ident.control import design_rate, design_rate_lagged
 from ident.errors import FitError, IdentError
 from ident.modelio import file_sha256, load_model, make_provenance, package_version, save_model
 from ident.quadrotor import QuadrotorParams
-from ident.readers import read_log
+from ident.flightlog import FlightLog
 from ident.pwa_plot import plot_pwa_fit
 from ident.rotor import published_map
 from ident.rotor_fit import fit_rotor_stand, plot_rotor_fit
@@ -112,6 +112,7 @@ class _Pipeline:
         self.nominal: QuadrotorParams = self._quadrotor(opts.nominal)
         self.paper: QuadrotorParams = self._quadrotor(opts.paper)
         self.steps: list[StepResult] = []
+        self.logs: dict[str, FlightLog] = {}
 
     @staticmethod
     def _quadrotor(path: str) -> QuadrotorParams:
@@ -178,7 +179,10 @@ class _Pipeline:
         inputs = {p: self.hashes[p] for p in paths} | {"base": base_step.key}
         step = self._step("ingest", {"nominal": self.nominal.to_dict()}, inputs, work)
         with open(step.folder / "work.pkl", "rb") as fh:
-            return step, pickle.load(fh)
+            works = pickle.load(fh)
+        # every later step reads the canonical export, so no log file is parsed twice
+        self.logs = {w.path: FlightLog.from_parquet(step.folder / w.parquet) for w in works}
+        return step, works
 
     def vehicle(self, base_step: StepResult, ingest_step: StepResult, works: list[LogWork]) -> StepResult:
         base = load_model(base_step.folder / "rotor-base.json")
@@ -208,7 +212,7 @@ class _Pipeline:
         rotor = load_model(vehicle_step.folder / "rotor-refined.json")
         lag = vehicle_step.result["actuator_time_constant_s"]
         train_paths, val_paths = self._split()
-        train_logs, val_logs = [read_log(p) for p in train_paths], [read_log(p) for p in val_paths]
+        train_logs, val_logs = [self.logs[p] for p in train_paths], [self.logs[p] for p in val_paths]
 
         skipped: list[dict[str, str]] = []
 
@@ -387,7 +391,7 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     }
     doc["run"]["analysis_s"] = time.perf_counter() - t0
     report_start = time.perf_counter()
-    _report(doc, opts.out)
+    _report(doc, opts.out, list(pipe.logs.values()))
     doc["steps"].append({"name": "report", "folder": ".", "seconds": time.perf_counter() - report_start,
                          "reused": False})
     doc["run"]["total_s"] = time.perf_counter() - t0
@@ -400,13 +404,13 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def _report(doc: dict[str, Any], out: Path) -> None:
-    """Render ``report.html`` from a run document (figures are in the step folders)."""
+def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> None:
+    """Render ``report.html`` from a run document (figures are in the step folders) and its logs."""
     logs = [entry for entry in (w.get("summary") for w in doc["logs"]) if entry]
     mass = doc["vehicle"]["mass_kg"]
     fig = out / "vehicle" / "flight-thrust.png"
     if not fig.exists():
-        plot_flight_thrust([read_log(e["path"]) for e in logs], load_model(out / "vehicle" / "rotor-refined.json"),
+        plot_flight_thrust(flights, load_model(out / "vehicle" / "rotor-refined.json"),
                            mass, fig)
     r, v, c = doc["rates"], doc["vehicle"], doc["conformance"]
     sections = [
