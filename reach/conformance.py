@@ -55,6 +55,7 @@ from .controller import PWALoop, PWALoopMode
 from .discrete import compact, successor_modes
 from .errors import ModelDomainError, SpecificationError
 from .sets import Zonotope
+from .validate import validate_model
 
 
 @dataclass(frozen=True)
@@ -279,7 +280,10 @@ def check_conformance(model, X: ArrayLike, Y: ArrayLike, segment: ArrayLike, *, 
     ------
     SpecificationError
         If the arrays do not match the model or hold non-finite values, or an option is invalid.
+    ModelValidationError
+        If the model fails its checks (:func:`reach.validate.validate_model`).
     """
+    validate_model(model, "PWA model")
     X = np.asarray(X, dtype=float)
     Y = np.asarray(Y, dtype=float)
     seg = np.asarray(segment).reshape(-1)

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from ident.errors import one_line
+
 
 class ReachError(Exception):
-    """Root of all errors raised by :mod:`reach`."""
+    """Root of all errors raised by :mod:`reach`; its message is always one line (:func:`ident.errors.one_line`)."""
+
+    def __str__(self) -> str:
+        return one_line(super().__str__())
 
 
 class RelaxationBoxError(ReachError):
@@ -28,4 +33,11 @@ class ModelDomainError(ReachError):
 
     Like :class:`RelaxationBoxError`, an error and never a verdict: outside its
     domain box a PWA model has no mode, so nothing can be concluded.
+    """
+
+
+class ModelValidationError(ReachError, ValueError):
+    """A model fails a check the analysis relies on (a gap in a PWA partition, a negative bound, ...).
+
+    Raised before any reach set is computed: "proved" on such a model would not be sound.
     """

@@ -33,6 +33,8 @@ from .errors import SpecificationError
 
 #: For each coupling B_j, the indices (into p, q, r) of its two factors.
 RATE_PRODUCTS: tuple[tuple[int, int], ...] = ((1, 2), (0, 2), (0, 1))
+#: Most cells per factor (``cells:32`` takes about 15 s of CPU on the paper's loop; the cost grows as ``k^2``).
+MAX_CELLS = 32
 
 
 def _planes(xL, xU, yL, yU):
@@ -119,8 +121,10 @@ class McCormickRelaxation:
         hi = np.array(self.box_hi, dtype=float).reshape(3)
         if np.any(lo >= hi):
             raise SpecificationError(f"McCormick box must have lo < hi, got {lo} .. {hi}")
-        if int(self.k) < 1:
-            raise SpecificationError(f"McCormick cells per factor must be >= 1, got {self.k}")
+        if not 1 <= int(self.k) <= MAX_CELLS:
+            raise SpecificationError(f"McCormick cells per factor must be within 1..{MAX_CELLS}, got {self.k}")
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise SpecificationError(f"McCormick box must be finite, got {lo} .. {hi}")
         lo.setflags(write=False)
         hi.setflags(write=False)
         object.__setattr__(self, "box_lo", lo)

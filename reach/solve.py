@@ -41,6 +41,7 @@ from .errors import RelaxationBoxError, SpecificationError
 from .relax import McCormickRelaxation, parse_relax
 from .sets import Box, contains, interval_hull
 from .spec import BoundedMonitor, TargetMonitor, parse_intervals, parse_monitor
+from .validate import validate_inertias, validate_pwa_loop
 
 
 @dataclass
@@ -351,9 +352,11 @@ def verify_nominal(
         If the initial set or a reach set leaves the relaxation box.
     EmptyInitialSetError
         If the initial set meets no mode's invariant.
+    ModelValidationError
+        If the model's parameters are not finite or out of range (:mod:`reach.validate`).
     """
     t_start = time.perf_counter()
-    J = np.asarray(getattr(params, "J", params), dtype=float).reshape(3)
+    J = validate_inertias(params)
     alg = algorithm or TaylorZonotope()
     K = design_rate(J) if gains is None else gains
     loop = rate_loop(J, K)
@@ -508,8 +511,13 @@ def verify_pwa(
     ------
     ModelDomainError
         If a reach set's regressors leave the model's domain box.
+    ModelValidationError
+        If the model fails its checks: a gap, an overlap or an empty region in
+        its partition, a negative bound, names the loop cannot close
+        (:func:`reach.validate.validate_pwa_loop`).
     """
     t_start = time.perf_counter()
+    validate_pwa_loop(model)
     alg = algorithm or ZonotopePWA()
     names_ex = [r for r in model.regressors if r not in model.outputs and not r.startswith("tau_")]
     elo = ehi = None

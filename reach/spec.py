@@ -24,6 +24,7 @@ Interval lists are written ``p=0.5:0.7,q=-0.8:-0.6``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,10 @@ def parse_intervals(text: str, what: str = "interval list") -> dict[str, tuple[f
             raise SpecificationError(f"{what}: cannot read {item!r} (expected name=lo:hi)") from None
         if not eq or not name.strip():
             raise SpecificationError(f"{what}: cannot read {item!r} (expected name=lo:hi)")
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise SpecificationError(f"{what}: {name.strip()} has a bound that is not finite ({item!r})")
+        if name.strip() in out:
+            raise SpecificationError(f"{what}: {name.strip()} is given twice")
         if not lo <= hi:
             raise SpecificationError(f"{what}: {name.strip()} has lo > hi ({lo} > {hi})")
         out[name.strip()] = (lo, hi)
@@ -58,8 +63,8 @@ class BoundedMonitor:
     period: float = 1.0
 
     def __post_init__(self) -> None:
-        if not self.period > 0:
-            raise SpecificationError(f"monitor period must be > 0, got {self.period}")
+        if not (self.period > 0 and math.isfinite(self.period)):
+            raise SpecificationError(f"monitor period must be finite and > 0, got {self.period}")
 
     @property
     def name(self) -> str:
@@ -82,8 +87,8 @@ class TargetMonitor:
     target: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not self.period > 0:
-            raise SpecificationError(f"monitor period must be > 0, got {self.period}")
+        if not (self.period > 0 and math.isfinite(self.period)):
+            raise SpecificationError(f"monitor period must be finite and > 0, got {self.period}")
         if not self.target:
             raise SpecificationError("target monitor needs at least one bounded variable")
 

@@ -38,15 +38,20 @@ def test_help_imports_no_numerical_library(argv: list[str]) -> None:
 
 
 def test_parser_choices_match_the_registries() -> None:
+    from matplotlib.backend_bases import FigureCanvasBase
+
     from ident.pwa.rates import MOTOR_TIME_CONSTANT
     from ident.rotor.families import FAMILIES, PUBLISHED
     from ident.vehicle.scenarios import SCENARIOS
-    from quadid.cli import names
+    from quadid.cli import names, numbers
+    from reach.relax import MAX_CELLS
 
     assert names.ROTOR_FAMILIES == tuple(FAMILIES)
     assert names.PUBLISHED_MAPS == tuple(PUBLISHED)
     assert names.FLIGHT_SCENARIOS == tuple(SCENARIOS)
     assert names.RATES_ROTOR_LAG_S == MOTOR_TIME_CONSTANT
+    assert names.MAX_RELAX_CELLS == MAX_CELLS
+    assert set(numbers.IMAGE_SUFFIXES) <= set(FigureCanvasBase.get_supported_filetypes())
 
 
 def test_name_lists_take_commas_and_spaces() -> None:

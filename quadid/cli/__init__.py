@@ -5,7 +5,10 @@ Each subcommand lives in its own module of this package and exposes
 ``args -> int`` returning the exit code) with ``set_defaults``.
 
 Errors the package raises on purpose (bad input files, unfittable data, unsound
-analyses) end in a one-line message on stderr and exit code 1, never a traceback.
+analyses) and bad arguments (a number out of range, an option that does not
+apply) end in a one-line message on stderr and exit code 1, never a traceback.
+Messages are escaped to one printable line (:func:`ident.errors.one_line`) here,
+where they are printed, whatever file they quote.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from ident.errors import IdentError
+from ident.errors import IdentError, one_line
 from reach.errors import ReachError
 
 #: Subcommand modules, in the order ``quadid --help`` lists them.
@@ -30,9 +33,16 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line and exit code 1, like every other error."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(1, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand registered."""
-    parser = argparse.ArgumentParser(
+    """The argument parser with every subcommand registered (subparsers share its one-line errors)."""
+    parser = _Parser(
         prog="quadid",
         description=(
             "System identification and reachability verification for small quadrotors: "
@@ -53,17 +63,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except (IdentError, ReachError) as exc:
-        print(f"quadid {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+        return _fail(args.command, str(exc))
     except BrokenPipeError:
         return 1
     except OSError as exc:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-        print(f"quadid {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return 1
+        return _fail(args.command, f"{where}{exc.strerror or exc}")
+    except MemoryError:
+        return _fail(args.command, "out of memory")
     except KeyboardInterrupt:
         print(f"quadid {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _fail(command: str, message: str) -> int:
+    print(f"quadid {command}: error: {one_line(message)}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

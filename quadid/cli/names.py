@@ -14,6 +14,8 @@ PUBLISHED_MAPS: tuple[str, ...] = ("forster2015", "firmware_cf21_legacy")
 FLIGHT_SCENARIOS: tuple[str, ...] = ("hover", "rate-steps", "attitude-steps", "chirp", "multisine", "figure8")
 #: :data:`ident.pwa.rates.MOTOR_TIME_CONSTANT` [s], the rates preset's default rotor lag.
 RATES_ROTOR_LAG_S = 0.03
+#: :data:`reach.relax.MAX_CELLS`, the largest K of ``--relax cells:K``.
+MAX_RELAX_CELLS = 32
 
 
 def comma_list(values: list[str] | None) -> list[str] | None:
