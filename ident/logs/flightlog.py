@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import MappingProxyType
@@ -24,8 +24,9 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ident.errors import IdentError, LogFormatError, StrictModeError
+from ident.errors import IdentError, LogFormatError, StrictModeError, one_line
 from ident.logs.schema import CANONICAL_UNITS, SignalSpec
+from ident.modelio import read_json
 
 
 @dataclass(frozen=True)
@@ -57,7 +58,8 @@ class LogIssue:
         Short tag: ``truncated``, ``crc_mismatch``, ``dropped_records``,
         ``clock_wrap``, ``unknown_event``, ``non_monotonic``, ``bad_row``, ...
     message
-        One human-readable sentence with the counts.
+        One human-readable sentence with the counts, on one line (quoted
+        file content is escaped, :func:`ident.errors.one_line`).
     offset
         Byte offset (binary formats) or row number (tables), or ``None``.
     """
@@ -65,6 +67,9 @@ class LogIssue:
     kind: str
     message: str
     offset: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "message", one_line(self.message))   # it may quote the file
 
     def to_dict(self) -> dict[str, Any]:
         """``{"kind", "message", "offset"}``."""
@@ -79,6 +84,20 @@ class LogMeta:
     format: str
     sha256: str
     issues: tuple[LogIssue, ...] = ()
+
+
+#: The time column of every stream's frame and Parquet export; no data column may take this name.
+TIME_COLUMN = "t_ns"
+
+
+def unique_name(name: str, taken: Collection[str]) -> str:
+    """``name``, or ``name#2``, ``name#3``, ... whichever is first not in ``taken``."""
+    if name not in taken:
+        return name
+    k = 2
+    while f"{name}#{k}" in taken:
+        k += 1
+    return f"{name}#{k}"
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -203,16 +222,15 @@ def plan_columns(raw_dtypes: Mapping[str, np.dtype], signals: Mapping[str, Signa
         One per raw variable, in order.
     """
     plans: list[ColumnPlan] = []
-    taken: set[str] = set()
+    taken: set[str] = {TIME_COLUMN}
     for raw, dtype in raw_dtypes.items():
         spec = signals.get(raw)
         if spec is not None and spec.name not in taken:
             convert = spec.scale != 1.0 or not np.issubdtype(dtype, np.number)
             plan = ColumnPlan(Column(spec.name, spec.unit, raw), spec.scale if convert else None)
         else:
-            key = f"raw.{raw}" if raw in CANONICAL_UNITS else raw
-            key = key if key not in taken else f"{key}#{len(plans)}"
-            plan = ColumnPlan(Column(key, "", raw), None)
+            key = f"raw.{raw}" if raw in CANONICAL_UNITS or raw == TIME_COLUMN else raw
+            plan = ColumnPlan(Column(unique_name(key, taken), "", raw), None)
         taken.add(plan.column.name)
         plans.append(plan)
     return tuple(plans)
@@ -237,8 +255,10 @@ def make_stream(
     signals
         File variable name -> canonical signal (see :mod:`ident.logs.schema`).
         Unmapped variables keep their name and values, with unit ``""``
-        (prefixed ``raw.`` if their name is a canonical one). A canonical name
-        already taken in this stream falls back to the raw name.
+        (prefixed ``raw.`` if their name is a canonical one or ``t_ns``). A
+        canonical name already taken in this stream falls back to the raw
+        name; a name taken twice gets ``#2``, ``#3``, ... so every column
+        has its own name (and keeps the file's in ``raw``).
 
     Returns
     -------
@@ -424,9 +444,11 @@ class FlightLog:
         """Load a log written by :meth:`to_parquet`, losing nothing."""
         root = Path(outdir)
         try:
-            doc = json.loads((root / "meta.json").read_text())
+            doc = read_json(root / "meta.json", ValueError)
             streams = {}
             for entry in doc["streams"]:
+                if Path(entry["file"]).name != entry["file"]:
+                    raise ValueError(f"stream file {entry['file']!r} is not a file of the folder")
                 table = pq.read_table(root / entry["file"])
                 columns, values = [], {}
                 for f in table.schema:
@@ -439,6 +461,6 @@ class FlightLog:
                 streams[entry["name"]] = Stream(entry["name"], t_ns, tuple(columns), values)
             issues = tuple(LogIssue(i["kind"], i["message"], i["offset"]) for i in doc["issues"])
             meta = LogMeta(doc["path"], doc["format"], doc["sha256"], issues)
-        except (OSError, KeyError, ValueError, pa.ArrowException) as exc:
+        except (OSError, KeyError, ValueError, TypeError, AttributeError, pa.ArrowException) as exc:
             raise LogFormatError(str(root), f"not a quadid Parquet log folder ({exc})") from None
         return cls(streams, meta)

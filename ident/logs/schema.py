@@ -145,6 +145,8 @@ def parse_mapping_entry(entry: str) -> tuple[str, SignalSpec]:
     if "*" in column:
         column, _, factor = (s.strip() for s in column.partition("*"))
         scale = float(factor)
+        if not (math.isfinite(scale) and scale != 0.0):
+            raise ValueError(f"mapping entry {entry!r}: the scale must be a finite non-zero number")
     if canonical not in CANONICAL_UNITS:
         raise ValueError(f"mapping entry {entry!r}: {canonical!r} is not a canonical signal name")
     if not column:

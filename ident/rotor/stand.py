@@ -24,15 +24,17 @@ measurement dynamics instead (see :mod:`ident.rotor.fit`).
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from ident.errors import FitError, LogFormatError
-from ident.modelio import file_sha256
 
 #: Standard gravity [m/s^2]: 1 gram-force = G0 / 1000 N.
 G0 = 9.80665
@@ -217,8 +219,9 @@ def read_thrust_stand(
         The file cannot be opened.
     """
     name = str(path)
+    data = Path(path).read_bytes()   # hashed as read: the sha256 is that of the bytes parsed
     try:
-        frame = pd.read_csv(path)
+        frame = pd.read_csv(io.BytesIO(data))
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
         raise LogFormatError(name, f"not a CSV table ({exc})") from None
     if frame.empty:
@@ -236,7 +239,7 @@ def read_thrust_stand(
         n_motors=n_motors,
         rpm_unit=rpm_unit,
         path=name,
-        sha256=file_sha256(path),
+        sha256=hashlib.sha256(data).hexdigest(),
     )
 
 

@@ -71,17 +71,12 @@ def _is_table(path: str) -> bool:
 
 def _read_table(path: str) -> pd.DataFrame:
     """A plain numeric table; bad rows of a CSV are dropped as the log readers drop them."""
-    import pandas as pd
-
-    from ident.errors import FitError
     from ident.logs.readers.csvtable import read_csv_table
+    from ident.logs.readers.table import parquet_frame
 
     if Path(path).suffix.lower() == ".csv":
         return read_csv_table(path).frame
-    try:
-        return pd.read_parquet(path)
-    except (OSError, ValueError) as exc:
-        raise FitError(f"{path}: not a readable Parquet table ({exc})") from None
+    return parquet_frame(path, [])
 
 
 def _design(

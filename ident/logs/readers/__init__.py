@@ -1,16 +1,25 @@
 """Readers of flight-log formats, reached through :func:`read_log`.
 
-Each reader module has ``read(path, *, sha256=None, ...) -> FlightLog``. The
-format is chosen by magic bytes first, then by the file's extension, unless
-named explicitly.
+Each reader module has ``read(path, *, sha256=None, ...) -> FlightLog`` and,
+when its format has a recognisable start, ``head_problem(head, path)``, which
+says why the first bytes cannot start such a file (``(reason, offset)``) or
+returns ``None``. The format is chosen by magic bytes first, then by the
+file's extension, unless named explicitly.
+
+:func:`read_log` checks the first bytes against the format before anything
+else (a gigabyte of zeros named ``.bin`` is refused at once, without reading
+it), hashes the file in chunks (memory does not grow with its size), and
+refuses a file that changed while it was read, so the sha256 recorded is that
+of the bytes the reader parsed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import importlib
-from collections.abc import Callable
+import os
 from pathlib import Path
+from types import ModuleType
 from typing import TYPE_CHECKING
 
 from ident.errors import LogFormatError
@@ -38,6 +47,10 @@ MAGIC: tuple[tuple[bytes, str], ...] = (
     (b"ULog\x01\x12\x35", "ulog"),
     (b"\xa3\x95\x80", "dataflash"),
 )
+#: Bytes :func:`read_log` looks at before reading a file.
+HEAD_BYTES = 4096
+#: Chunk size of the hash [bytes].
+HASH_CHUNK = 1 << 20
 #: File extension -> format, when no magic matched.
 EXTENSIONS: dict[str, str] = {".usd": "usd", ".csv": "table", ".parquet": "table",
                               ".mcap": "mcap", ".bin": "dataflash", ".tlog": "tlog", ".ulg": "ulog"}
@@ -64,12 +77,15 @@ def detect_format(path: str | Path) -> str:
     raise LogFormatError(str(path), f"unknown log format (first bytes {head[:8].hex()}); name the format explicitly (--format)")
 
 
-def _reader(name: str) -> Callable[..., FlightLog]:
+def _reader(name: str) -> ModuleType:
     if name not in READERS:
         raise LogFormatError("<format>", f"unknown format {name!r}; known: {', '.join(sorted(READERS))}")
     module = READERS[name]
-    target = module if "." in module else f"{__name__}.{module}"
-    return importlib.import_module(target).read
+    return importlib.import_module(module if "." in module else f"{__name__}.{module}")
+
+
+def _identity(st: os.stat_result) -> tuple[int, ...]:
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 
 
 def read_log(path: str | Path, format: str | None = None, **options) -> FlightLog:
@@ -87,7 +103,8 @@ def read_log(path: str | Path, format: str | None = None, **options) -> FlightLo
     Raises
     ------
     LogFormatError
-        When the file is unreadable; recoverable damage is listed in
+        When the file is unreadable, does not start like its format, or
+        changed while it was read; recoverable damage is listed in
         ``log.meta.issues`` instead.
     """
     path = Path(path)
@@ -95,5 +112,17 @@ def read_log(path: str | Path, format: str | None = None, **options) -> FlightLo
         raise LogFormatError(str(path), "is a folder, not a log file")
     name = format or detect_format(path)
     reader = _reader(name)
-    sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
-    return reader(path, sha256=sha256, **options)
+    with open(path, "rb") as fh:
+        before = _identity(os.fstat(fh.fileno()))
+        head = fh.read(HEAD_BYTES)
+        check = getattr(reader, "head_problem", None)
+        problem = ("empty file", 0) if not head else None if check is None else check(head, path)
+        if problem is not None:
+            raise LogFormatError(str(path), *problem)
+        digest = hashlib.sha256(head)
+        while block := fh.read(HASH_CHUNK):
+            digest.update(block)
+    log = reader.read(path, sha256=digest.hexdigest(), **options)
+    if _identity(os.stat(path)) != before:
+        raise LogFormatError(str(path), "the file changed while it was being read; read it again")
+    return log

@@ -7,19 +7,25 @@ steps back by more than half its range) and lists every wrap as an issue.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 
 from ident.errors import LogFormatError
+from ident.modelio import file_sha256
 from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, make_stream
 from ident.logs.schema import CRAZYFLIE_SIGNALS
 from ident.logs.writers.cfclient_csv import TICK_MODULUS
+from ident.logs.readers.csvtable import head_problem as csv_head_problem
 from ident.logs.readers.csvtable import read_csv_table
 from ident.logs.readers.timing import drop_out_of_order
 
 TIME_COLUMN = "Timestamp"
+
+
+def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
+    """Why ``head`` cannot start a cfclient log: it is no text."""
+    return csv_head_problem(head, path)
 
 
 def read(path: str | Path, *, sha256: str | None = None) -> FlightLog:
@@ -62,5 +68,5 @@ def read(path: str | Path, *, sha256: str | None = None) -> FlightLog:
     raw = {name: frame[name].to_numpy() for name in frame.columns if name != TIME_COLUMN}
     stream = make_stream(Path(path).stem, unwrapped * 1_000_000, raw, CRAZYFLIE_SIGNALS)
     if sha256 is None:
-        sha256 = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        sha256 = file_sha256(path)
     return FlightLog({stream.name: stream}, LogMeta(path, "cfclient-csv", sha256, tuple(issues)))

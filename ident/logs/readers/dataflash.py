@@ -17,6 +17,11 @@ does; text fields are kept as strings. Canonical signals come from
 :data:`ident.logs.readers.mavlink_presets.DATAFLASH_SIGNALS` (FRD and SI already;
 attitude degrees to radians) and an optional user ``mapping``.
 
+A FMT record with a format character ``pymavlink`` does not know (a damaged
+byte) makes ``pymavlink`` refuse the whole file; this reader keeps the rest:
+the records of that type are skipped whole (their length is still known) and
+listed as ``bad_format``.
+
 ``pymavlink`` prints diagnostics on damaged logs, from Python and from its
 compiled indexer (straight to the process's file descriptors); both are
 silenced while it reads, never shown (the issues say what was skipped).
@@ -25,7 +30,6 @@ silenced while it reads, never shown (the issues say what was skipped).
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import os
 import sys
@@ -39,6 +43,7 @@ from pymavlink import DFReader
 
 from ident.errors import LogFormatError
 from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream
+from ident.modelio import file_sha256
 from ident.logs.schema import SignalSpec
 from ident.logs.readers.mavlink_presets import DATAFLASH_SIGNALS
 from ident.logs.readers.timing import monotonic_mask
@@ -64,6 +69,45 @@ class _Gathered:
     t_ns: list[int] = field(default_factory=list)
     rows: list[list[Any]] = field(default_factory=list)
     offsets: list[int] = field(default_factory=list)
+
+
+def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
+    """Why ``head`` cannot start a DataFlash log (``(reason, offset)``), or ``None``."""
+    if not head:
+        return "empty file", 0
+    if not head.startswith(HEAD):
+        return f"not a DataFlash log: starts with {head[:2].hex()}, expected a395", 0
+    return None
+
+
+class _TolerantFormat(DFReader.DFFormat):
+    """A DataFlash layout that survives an unknown format character: its records are then skipped whole.
+
+    ``bad`` says what was wrong (``None`` for a good layout); a bad layout
+    unpacks each record's body as one opaque field of the declared length.
+    """
+
+    def __init__(self, type: int, name: Any, flen: int, format: Any, columns: Any, oldfmt: Any = None) -> None:
+        self.bad: str | None = None
+        try:
+            super().__init__(type, name, flen, format, columns, oldfmt=oldfmt)
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises bare Exception on unknown characters
+            super().__init__(type, name, flen, "", "", oldfmt=None)
+            self.bad = str(exc)
+            self.msg_struct = f"<{max(int(flen) - 3, 0)}s"
+            self.msg_fmts, self.msg_types, self.msg_mults = ["Z"], [bytes], [None]
+            self.columns, self.colhash = ["_body"], {"_body": 0}
+
+
+@contextlib.contextmanager
+def _tolerant_formats() -> Iterator[None]:
+    """Let ``pymavlink`` build :class:`_TolerantFormat` layouts while the block runs."""
+    saved = DFReader.DFFormat
+    DFReader.DFFormat = _TolerantFormat
+    try:
+        yield
+    finally:
+        DFReader.DFFormat = saved
 
 
 @contextlib.contextmanager
@@ -114,6 +158,7 @@ def _scan(reader: Any) -> tuple[dict[str, _Gathered], list[LogIssue], int]:
     gaps: list[tuple[int, int]] = []
     prev_end, last_t = 0, -1
     changed: dict[str, int] = {}
+    bad_format: dict[str, tuple[int, int, str]] = {}
     bad_time, bad_time_at = 0, None
     while True:
         try:
@@ -134,6 +179,10 @@ def _scan(reader: Any) -> tuple[dict[str, _Gathered], list[LogIssue], int]:
         if start > prev_end:
             gaps.append((prev_end, start - prev_end))
         prev_end = end
+        if getattr(fmt, "bad", None) is not None:
+            count, first, why = bad_format.get(fmt.name, (0, start, fmt.bad))
+            bad_format[fmt.name] = (count + 1, first, why)
+            continue
         t_ns = None
         for name, scale in _TIME_FIELDS:
             if name in fmt.colhash:
@@ -181,14 +230,23 @@ def _scan(reader: Any) -> tuple[dict[str, _Gathered], list[LogIssue], int]:
             "format_changed",
             f"stream {name!r}: {count} record(s) written with a redefined layout were dropped",
         ))
+    for name, (count, first, why) in bad_format.items():
+        issues.append(LogIssue(
+            "bad_format",
+            f"message type {name!r} has a damaged FMT record ({why}); its {count} record(s) were skipped "
+            f"(first at offset {first})",
+            first,
+        ))
     return streams, issues, prev_end
 
 
-def _tail_issue(data: bytes, end: int, formats: Mapping[int, Any]) -> LogIssue | None:
-    left = len(data) - end
+def _tail_issue(path: str, size: int, end: int, formats: Mapping[int, Any]) -> LogIssue | None:
+    left = size - end
     if left <= 0:
         return None
-    head = data[end:end + 3]
+    with open(path, "rb") as fh:
+        fh.seek(end)
+        head = fh.read(3)
     if head[:2] == HEAD and len(head) == 3 and head[2] in formats:
         fmt = formats[head[2]]
         return LogIssue(
@@ -253,13 +311,13 @@ def read(
         ``pymavlink`` cannot open it.
     """
     path = str(path)
-    data = Path(path).read_bytes()
-    if not data:
-        raise LogFormatError(path, "empty file")
-    if not data.startswith(HEAD):
-        raise LogFormatError(path, f"not a DataFlash log: starts with {data[:2].hex()}, expected a395", 0)
+    size = Path(path).stat().st_size
+    with open(path, "rb") as fh:
+        problem = head_problem(fh.read(len(HEAD)))
+    if problem is not None:
+        raise LogFormatError(path, *problem)
     user = user_mapping(mapping)
-    with _silenced():
+    with _silenced(), _tolerant_formats():
         try:
             reader = DFReader.DFReader_binary(path, zero_time_base=False)
         except Exception as exc:  # noqa: BLE001 - pymavlink raises bare Exception on damaged formats
@@ -270,7 +328,7 @@ def read(
             formats = dict(reader.formats)
         finally:
             reader.close()
-    tail = _tail_issue(data, end, formats)
+    tail = _tail_issue(path, size, end, formats)
     if tail is not None:
         issues.append(tail)
     streams: dict[str, Stream] = {}
@@ -278,5 +336,5 @@ def read(
         signals = signals_for((name, g.fmt.name), DATAFLASH_SIGNALS.get(g.fmt.name, {}), user)
         streams[name] = _build(name, g, signals, issues)
     if sha256 is None:
-        sha256 = hashlib.sha256(data).hexdigest()
+        sha256 = file_sha256(path)
     return FlightLog(streams, LogMeta(path, "dataflash", sha256, tuple(issues)))

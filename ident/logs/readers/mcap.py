@@ -21,7 +21,10 @@ Decoded messages are flattened into columns: nested fields join with ``.``
 (``orientation_covariance.0``); arrays longer than :data:`MAX_ARRAY_ELEMENTS`
 (images, point clouds) are kept as their length only (``data.len``). Fields
 a message lacks (variable-length arrays, JSON keys) are NaN, or ``""`` in text
-columns; a JSON field whose values mix numbers and text becomes text.
+columns; a JSON field whose values mix numbers and text becomes text. A
+channel keeps at most :data:`MAX_FIELDS` fields (messages whose keys keep
+changing would otherwise cost rows times keys); the rest are listed as
+``too_many_fields``.
 
 Canonical signals come from the presets of :mod:`ident.logs.readers.mcap_presets`
 (``sensor_msgs/msg/Imu``, ``sensor_msgs/msg/BatteryState``,
@@ -32,10 +35,10 @@ user ``mapping``, which wins over the presets.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import json
 import struct
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,7 +53,8 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 
 from ident.errors import LogFormatError
-from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream
+from ident.modelio import file_sha256
+from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream, unique_name
 from ident.logs.schema import SignalSpec
 from ident.logs.readers.mcap_presets import LOG_DATA_GENERIC, SCHEMA_DERIVED, SCHEMA_SIGNALS, rename_generic_values
 from ident.logs.readers.usermap import signals_for, user_mapping
@@ -58,6 +62,9 @@ from ident.logs.readers.usermap import signals_for, user_mapping
 MAGIC = b"\x89MCAP0\r\n"
 #: Arrays longer than this are kept as their length only.
 MAX_ARRAY_ELEMENTS = 64
+#: Most fields (columns) one channel keeps; further ones are dropped and listed (``too_many_fields``), so that
+#: messages with ever new keys cannot make a small file cost rows x keys cells.
+MAX_FIELDS = 512
 #: Chunks claiming to decompress to more than this are treated as damaged.
 MAX_CHUNK_BYTES = 1 << 32
 _INT64_MAX = (1 << 63) - 1
@@ -66,6 +73,13 @@ _LIBRARY_ERRORS = (
     McapError, ValueError, RuntimeError, struct.error, zstandard.ZstdError,
     EOFError, IndexError, KeyError, TypeError, OverflowError, MemoryError, RecursionError,
 )
+
+
+def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
+    """Why ``head`` cannot start an MCAP file (``(reason, offset)``), or ``None``."""
+    if not head:
+        return "empty file", 0
+    return None if head.startswith(MAGIC) else ("not an MCAP file (bad magic)", 0)
 
 
 class _Truncated(McapError):
@@ -108,6 +122,8 @@ class _ChannelData:
     log_time: list[int] = field(default_factory=list)
     publish_time: list[int] = field(default_factory=list)
     rows: list[dict[str, Any]] = field(default_factory=list)
+    fields: set[str] = field(default_factory=set)
+    dropped_fields: set[str] = field(default_factory=set)
     failed: int = 0
     first_failure: str = ""
     failure_offset: int | None = None
@@ -241,6 +257,15 @@ class _McapScan:
                     if data.failure_offset is None:
                         data.first_failure, data.failure_offset = f"{type(exc).__name__}: {exc}", offset
                     return
+            new = row.keys() - data.fields
+            if new:
+                room = MAX_FIELDS - len(data.fields)
+                if len(new) > room:
+                    extra = [k for k in row if k in new][room:]
+                    data.dropped_fields.update(extra)
+                    for k in extra:
+                        del row[k]
+                data.fields.update(row)
             data.log_time.append(record.log_time)
             data.publish_time.append(record.publish_time)
             data.rows.append(row)
@@ -302,11 +327,10 @@ def _stream(name: str, data: _ChannelData, signals: Mapping[str, SignalSpec],
             log_vars: Sequence[str] | None) -> Stream:
     t_ns = np.asarray(data.log_time, dtype=np.int64)
     order = np.argsort(t_ns, kind="stable")
-    raw: dict[str, np.ndarray] = {}
+    raw = _columns(data.rows)
     publish = np.asarray(data.publish_time, dtype=np.int64)
     if publish.size and publish.any():
-        raw["publish_time_ns"] = publish
-    raw.update(_columns(data.rows))
+        raw = {unique_name("publish_time_ns", raw): publish, **raw}
     schema_name = data.schema.name if data.schema is not None else ""
     if schema_name == LOG_DATA_GENERIC and log_vars:
         raw = rename_generic_values(raw, log_vars)
@@ -354,20 +378,27 @@ def read(
     path = str(path)
     size = Path(path).stat().st_size
     with open(path, "rb") as fh:
-        if fh.read(len(MAGIC)) != MAGIC:
-            raise LogFormatError(path, "not an MCAP file (bad magic)", 0)
+        problem = head_problem(fh.read(len(MAGIC)))
+    if problem is not None:
+        raise LogFormatError(path, *problem)
     user = user_mapping(mapping)
     scan = _scan(path, size)
     issues = list(scan.issues)
     streams: dict[str, Stream] = {}
-    topics = [d.channel.topic for d in scan.channels.values()]
+    shared = Counter(d.channel.topic for d in scan.channels.values())
     for data in scan.channels.values():
         topic = data.channel.topic
-        name = topic if topics.count(topic) == 1 else f"{topic}#{data.channel.id}"
+        name = unique_name(topic if shared[topic] == 1 else f"{topic}#{data.channel.id}", streams)
         schema_name = data.schema.name if data.schema is not None else ""
         vars_ = (log_vars or {}).get(topic)
         signals = signals_for((name, topic), SCHEMA_SIGNALS.get(schema_name, {}), user)
         streams[name] = _stream(name, data, signals, vars_)
+        if data.dropped_fields:
+            issues.append(LogIssue(
+                "too_many_fields",
+                f"topic {topic!r}: its messages have more than {MAX_FIELDS} distinct fields; "
+                f"{len(data.dropped_fields)} field(s) beyond the first {MAX_FIELDS} were dropped",
+            ))
         if data.failed:
             issues.append(LogIssue(
                 "decode_error",
@@ -386,5 +417,5 @@ def read(
             f"{scan.bad_time} message(s) with a time beyond the int64-ns range were dropped",
         ))
     if sha256 is None:
-        sha256 = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        sha256 = file_sha256(path)
     return FlightLog(streams, LogMeta(path, "mcap", sha256, tuple(issues)))

@@ -16,8 +16,8 @@ listed as issues too. ``pyulog``'s prints are captured, never shown.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
+import mmap
 import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,10 +26,11 @@ import numpy as np
 from pyulog import ULog
 
 from ident.errors import LogFormatError
-from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream
+from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream, unique_name
 from ident.logs.schema import SignalSpec
 from ident.logs.readers.timing import monotonic_mask
 from ident.logs.readers.usermap import signals_for, user_mapping
+from ident.modelio import file_sha256
 
 MAGIC = b"ULog\x01\x12\x35"
 _HEADER_BYTES = 16
@@ -53,15 +54,27 @@ ULOG_SIGNALS: Mapping[str, Mapping[str, SignalSpec]] = {
 }
 
 
-def _framing_end(data: bytes) -> int:
-    """Offset where the last message that fits in the file ends (``len(data)`` if all do)."""
+def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
+    """Why ``head`` cannot start a ULog file (``(reason, offset)``), or ``None``."""
+    if not head:
+        return "empty file", 0
+    if not head.startswith(MAGIC):
+        return f"not a ULog file (first bytes {head[:len(MAGIC)].hex()})", 0
+    return None
+
+
+def _framing_end(path: str, size: int) -> int:
+    """Offset where the last message that fits in the file ends (``size`` if all do); the file is mapped, not read."""
+    if size <= _HEADER_BYTES:
+        return size
     pos = _HEADER_BYTES
-    size = len(data)
-    while pos + 3 <= size:
-        (msg_size,) = struct.unpack_from("<H", data, pos)
-        if pos + 3 + msg_size > size:
-            return pos
-        pos += 3 + msg_size
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
+        unpack = struct.Struct("<H").unpack_from
+        while pos + 3 <= size:
+            (msg_size,) = unpack(data, pos)
+            if pos + 3 + msg_size > size:
+                return pos
+            pos += 3 + msg_size
     return pos
 
 
@@ -95,11 +108,11 @@ def read(
         When the header is missing or invalid, or ``pyulog`` rejects the file.
     """
     path = str(path)
-    data = Path(path).read_bytes()
-    if not data:
-        raise LogFormatError(path, "empty file")
-    if not data.startswith(MAGIC):
-        raise LogFormatError(path, f"not a ULog file (first bytes {data[:7].hex()})", 0)
+    size = Path(path).stat().st_size
+    with open(path, "rb") as fh:
+        problem = head_problem(fh.read(len(MAGIC)))
+    if problem is not None:
+        raise LogFormatError(path, *problem)
     user = user_mapping(mapping)
     captured = io.StringIO()
     with contextlib.redirect_stdout(captured), contextlib.redirect_stderr(captured):
@@ -113,11 +126,11 @@ def read(
             "corrupted",
             "pyulog found corrupted messages and skipped them (to the next sync marker where there is one)",
         ))
-    end = _framing_end(data)
-    if end < len(data):
+    end = _framing_end(path, size)
+    if end < size:
         issues.append(LogIssue(
             "truncated",
-            f"the file ends {len(data) - end} bytes into a message at offset {end}; it was dropped",
+            f"the file ends {size - end} bytes into a message at offset {end}; it was dropped",
             end,
         ))
     if ulog.dropouts:
@@ -128,7 +141,7 @@ def read(
         ))
     streams: dict[str, Stream] = {}
     for d in sorted(ulog.data_list, key=lambda d: (d.name, d.multi_id)):
-        name = d.name if d.multi_id == 0 else f"{d.name}[{d.multi_id}]"
+        name = unique_name(d.name if d.multi_id == 0 else f"{d.name}[{d.multi_id}]", streams)
         if "timestamp" not in d.data:
             issues.append(LogIssue("no_time", f"topic {name!r} has no timestamp field and was skipped"))
             continue
@@ -143,5 +156,5 @@ def read(
         signals = signals_for((name, d.name), ULOG_SIGNALS.get(d.name, {}), user)
         streams[name] = make_stream(name, t_ns[keep], raw, signals)
     if sha256 is None:
-        sha256 = hashlib.sha256(data).hexdigest()
+        sha256 = file_sha256(path)
     return FlightLog(streams, LogMeta(path, "ulog", sha256, tuple(issues)))
