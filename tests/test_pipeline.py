@@ -126,6 +126,40 @@ def test_resume_reuses_every_step(run_dir: Path, tmp_path: Path) -> None:
     assert all(s["reused"] for s in again["steps"] if s["name"] != "report")
 
 
+def test_resume_after_reordering_the_logs_recomputes_the_rates_step(run_dir: Path, tmp_path: Path) -> None:
+    """Another log is held back: the rate model and what depends on it are recomputed, the rest reused;
+    a pickle planted in the run folder is never loaded."""
+    copy = tmp_path / "reordered"
+    shutil.copytree(run_dir, copy)
+    planted = tmp_path / "UNPICKLED"
+    payload = (b"cos\nsystem\n(V" + f"touch {planted}".encode() + b"\ntR.")
+    (copy / "ingest" / "work.pkl").write_bytes(payload)
+    reordered = (LOGS[0], LOGS[2], LOGS[1])
+    args = ["run", *(str(REPO / p) for p in reordered), "--out", str(copy), "--resume", "--json",
+            "--nominal", str(REPO / "models/crazyflie21-nominal.json"),
+            "--paper", str(REPO / "models/crazyflie1-paper.json")]
+    assert main(args) == 0
+    again = json.loads((copy / "run.json").read_text())
+    reused = {s["name"]: s["reused"] for s in again["steps"]}
+    assert reused == {"rotor": True, "ingest": True, "vehicle": True, "rates": False, "conformance": False,
+                      "verify": False, "report": False}
+    assert [Path(p).name for p in again["rates"]["validation_logs"]] == ["cf21-hover.csv"]
+    step = json.loads((copy / "rates" / "step.json").read_text())
+    assert step["result"]["validation_logs"] == again["rates"]["validation_logs"]
+    assert not planted.exists()
+
+
+def test_pipeline_options_are_checked_before_any_step(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["run", *(str(REPO / p) for p in LOGS), "--out", str(tmp_path / "never")]
+    for extra, message in ((["--x0", "junk"], "--x0"), (["--period", "0"], "--period"),
+                           (["--period", "0.015"], "not a multiple"), (["--x0", "w=0:1"], "unknown variable"),
+                           (["--seed", "-1"], "--seed"), (["--modes", "0"], "--modes")):
+        assert main(base + extra) == 1
+        err = capsys.readouterr().err
+        assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "never").exists()
+
+
 def test_compare_prints_both_runs(run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["compare", str(run_dir), str(run_dir / "run.json"), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)["rows"]

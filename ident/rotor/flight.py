@@ -32,7 +32,7 @@ They do not include the uncertainty of a given mass or inertia.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -80,6 +80,11 @@ class Estimate:
         """JSON-ready fields."""
         lo, hi = self.ci
         return {"value": self.value, "std": self.std, "ci95": [lo, hi], "unit": self.unit}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Estimate:
+        """Inverse of :meth:`to_dict` (the interval is derived again)."""
+        return cls(float(data["value"]), float(data["std"]), str(data["unit"]))
 
 
 @dataclass(frozen=True)
@@ -148,6 +153,26 @@ class FlightRotorFit:
             + ([] if "gain_1" in self.physical else ["g_i and thrust in N (only g_i / m without a mass)"])
             + ([] if "k_tau" in self.physical else ["k_tau, Jx, Jy (only ratios to the inertias without J)"]),
         }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], map: RotorMap | None = None) -> FlightRotorFit:
+        """Inverse of :meth:`to_dict`; the scaled map is not part of it and is given (or left ``None``)."""
+        ident, est = data["identified"], Estimate.from_dict
+        lag = dict(data["lag"])
+        rate_hz = float(lag.pop("rate_hz"))
+        return cls(
+            gain_per_mass=tuple(est(e) for e in ident["gain_per_mass"]),
+            mean_gain_per_mass=est(ident["mean_gain_per_mass"]),
+            lag=LagModel.from_dict(lag),
+            rate_hz=rate_hz,
+            m_over_J=(est(ident["m_over_Jx"]), est(ident["m_over_Jy"])),
+            ktau_m_over_Jz=est(ident["ktau_m_over_Jz"]),
+            inertia_ratios=tuple(est(e) for e in ident["inertia_ratios"]),  # type: ignore[arg-type]
+            physical={str(k): est(v) for k, v in data["physical"].items()},
+            residual_rms={str(k): float(v) for k, v in data["residual_rms"].items()},
+            rows=int(data["rows"]),
+            map=map,
+        )
 
 
 def _hac_ols(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -59,7 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``quadid`` console script; returns the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:        # --help (0) or a usage error (1, its one line already printed)
+        return exc.code if isinstance(exc.code, int) else 1
     try:
         return int(args.func(args) or 0)
     except (IdentError, ReachError) as exc:

@@ -10,12 +10,16 @@ from pathlib import Path
 from ident.errors import IdentError
 
 from .modelpath import resolve_model
+from .numbers import integer, modes, positive, seed
 from .output import emit_json
+from .verify import MAX_PERIOD_S
 
 NOMINAL = "models/crazyflie21-nominal.json"
 PAPER = "models/crazyflie1-paper.json"
 #: Sample logs the project ships (what ``quadid run`` with no arguments runs on), relative to the repository.
 SAMPLE_LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.csv", "logs/cf21-multisine.usd")
+#: Most parallel workers and PWA modes the command accepts.
+MAX_WORKERS, MAX_MODES = 256, 20
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,11 +45,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="run folder [runs/<UTC timestamp>]")
     p.add_argument("--resume", action="store_true",
                    help="reuse the finished steps of --out (or of the newest runs/ folder) whose inputs match")
-    p.add_argument("--workers", type=int, default=None, help="parallel workers, one per log [cores]")
-    p.add_argument("--modes", default="auto", help="PWA modes: a number or auto [auto]")
+    p.add_argument("--workers", type=integer(1, MAX_WORKERS), default=None,
+                   help=f"parallel workers, one per log, at most {MAX_WORKERS} [cores]")
+    p.add_argument("--modes", type=modes(MAX_MODES), default="auto",
+                   help=f"PWA modes: a number up to {MAX_MODES} or auto [auto]")
     p.add_argument("--x0", default=None, help="initial set of the verifications [p=0.5:0.7,q=-0.8:-0.6,r=0.7:0.9]")
-    p.add_argument("--period", type=float, default=1.0, help="monitor period T [s] [1]")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the PWA fit [0]")
+    p.add_argument("--period", type=positive(MAX_PERIOD_S, "s"), default=1.0,
+                   help=f"monitor period T, a multiple of 0.01 s up to {MAX_PERIOD_S:g} s [1]")
+    p.add_argument("--seed", type=seed, default=0, help="random seed of the PWA fit [0]")
     p.add_argument("--json", action="store_true", help="print the run document (run.json) on stdout")
     p.set_defaults(func=run)
 
@@ -85,15 +92,6 @@ def _expand(paths: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _modes(text: str) -> str | int:
-    if text == "auto":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise IdentError(f"--modes: expected a number or auto, got {text!r}") from None
-
-
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline; exit 0 when it completes (whatever the verdicts), 1 on an error."""
     from quadid.pipeline.run import DEFAULT_X0, RunOptions, run_pipeline
@@ -106,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     opts = RunOptions(
         logs=logs, out=_out_dir(args), thrust_stand=tuple(args.thrust_stand),
         nominal=str(resolve_model(args.nominal, NOMINAL)), paper=str(resolve_model(args.paper, PAPER)),
-        validate=tuple(args.validate), resume=args.resume, modes=_modes(args.modes),
+        validate=tuple(args.validate), resume=args.resume, modes=args.modes,
         x0=args.x0 or DEFAULT_X0, period=args.period, seed=args.seed,
         **({"workers": args.workers} if args.workers else {}),
     )

@@ -61,9 +61,11 @@ def process_log(path: str, folder: str, base: RotorMap, mass: float, arm: float,
     """
     log = read_log(path)
     log.to_parquet(folder)
-    rate = min(FLIGHT_FIT_MAX_HZ, max(s.rate_hz for s in log.streams.values()))
+    rate = min(FLIGHT_FIT_MAX_HZ, max((s.rate_hz for s in log.streams.values()), default=0.0))
     fit, error = None, None
     try:
+        if not rate > 0:
+            raise IdentError("no stream has two records or more: nothing to fit")
         fit = fit_rotor_flight(log.to_frame(rate), base, rate_hz=rate, mass=mass, arm=arm, config=config)
     except IdentError as exc:
         error = str(exc)

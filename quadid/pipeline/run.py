@@ -29,9 +29,10 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
-import pickle
 import re
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -47,13 +48,17 @@ from ident.modelio import file_sha256, load_model, make_provenance, package_vers
 from ident.vehicle.quadrotor import QuadrotorParams
 from ident.logs.flightlog import FlightLog
 from ident.pwa.plot import plot_pwa_fit
+from ident.rotor.flight import FlightRotorFit
 from ident.rotor.map import published_map
 from ident.rotor.fit import fit_rotor_stand, plot_rotor_fit
 from ident.rotor.stand import read_thrust_stand
+from reach.algorithms import TaylorZonotope
 from reach.conformance import check_conformance
-from reach.errors import ReachError
+from reach.controller import RATE_STATES
+from reach.errors import ModelValidationError, ReachError, SpecificationError
 from reach.plot import plot_flowpipe
 from reach.solve import verify_nominal, verify_pwa
+from reach.spec import parse_intervals, parse_monitor
 
 from . import rates
 from .figures import plot_flight_thrust, plot_prediction_errors
@@ -104,9 +109,9 @@ def _log_names(paths: Sequence[str]) -> list[str]:
 class _Pipeline:
     """One run: options, the step store, and what the steps produced so far."""
 
-    def __init__(self, opts: RunOptions, tick: Callable[[str], None]) -> None:
+    def __init__(self, opts: RunOptions, store: RunStore, tick: Callable[[str], None]) -> None:
         self.opts = opts
-        self.store = RunStore(opts.out, resume=opts.resume)
+        self.store = store
         self.tick = tick
         self.hashes = {p: file_sha256(p) for p in (*opts.logs, *opts.validate, *opts.thrust_stand)}
         self.nominal: QuadrotorParams = self._quadrotor(opts.nominal)
@@ -142,6 +147,7 @@ class _Pipeline:
                 return {"source": f"published: {DEFAULT_BASE_MAP}", "model": "rotor-base.json", "plot": None,
                         "family": base.family}
             tables = [read_thrust_stand(p) for p in stand]
+            self._check_unchanged({t.path: t.sha256 for t in tables})
             fit = fit_rotor_stand(tables)
             save_model(fit.map, folder / "rotor-base.json", self._provenance(stand, {"family": "auto"}))
             plot_rotor_fit(fit, tables, str(folder / "rotor-fit.png"))
@@ -151,7 +157,7 @@ class _Pipeline:
                     "validation_rmse_g": res.validation_rms_g, "validation_max_g": res.validation_max_g,
                     "families": [s.to_dict() for s in fit.scores]}
 
-        return self._step("rotor", {"stand": list(stand)}, {p: self.hashes[p] for p in stand}, work)
+        return self._step("rotor", {}, {"stand": [self.hashes[p] for p in stand]}, work)
 
     def ingest(self, base_step: StepResult) -> tuple[StepResult, list[LogWork]]:
         base = load_model(base_step.folder / "rotor-base.json")
@@ -167,22 +173,23 @@ class _Pipeline:
             else:
                 with ProcessPoolExecutor(max_workers=workers) as pool:
                     done = list(pool.map(process_log, *zip(*jobs)))
-            with open(folder / "work.pkl", "wb") as fh:
-                pickle.dump(done, fh)
-            return {
-                "workers": workers,
-                "logs": [{"path": w.path, "parquet": w.parquet, "summary": w.summary,
-                          "flight_fit": None if w.flight_fit is None else w.flight_fit.to_dict(),
-                          "flight_fit_error": w.flight_fit_error, "peak_rss_mb": w.peak_rss_mb} for w in done],
-            }
+            self._check_unchanged({w.path: w.summary["sha256"] for w in done})
+            return {"workers": workers, "logs": [_work_entry(w) for w in done]}
 
-        inputs = {p: self.hashes[p] for p in paths} | {"base": base_step.key}
+        # what is ingested does not depend on the order of the logs (the rates step does: it holds one back)
+        inputs = {"logs": sorted([p, n, self.hashes[p]] for p, n in zip(paths, names)), "base": base_step.key}
         step = self._step("ingest", {"nominal": self.nominal.to_dict()}, inputs, work)
-        with open(step.folder / "work.pkl", "rb") as fh:
-            works = pickle.load(fh)
+        works = [_work_of(entry) for entry in step.result["logs"]]
         # every later step reads the canonical export, so no log file is parsed twice
         self.logs = {w.path: FlightLog.from_parquet(step.folder / w.parquet) for w in works}
         return step, works
+
+    def _check_unchanged(self, read: dict[str, str]) -> None:
+        """Refuse files whose bytes, as a reader hashed them, differ from those hashed when the run started."""
+        for path, sha in read.items():
+            if sha != self.hashes[path]:
+                raise IdentError(f"{path} changed during the run (sha256 {self.hashes[path][:12]} when it started, "
+                                 f"{sha[:12]} when read); run again on the finished file")
 
     def vehicle(self, base_step: StepResult, ingest_step: StepResult, works: list[LogWork]) -> StepResult:
         base = load_model(base_step.folder / "rotor-base.json")
@@ -196,10 +203,12 @@ class _Pipeline:
             prov = self._provenance([w.path for w in works], {"step": "vehicle"})
             save_model(vehicle.params, folder / "quadrotor-identified.json", prov)
             save_model(vehicle.rotor, folder / "rotor-refined.json", prov)
+            plot_flight_thrust(list(self.logs.values()), vehicle.rotor, self.nominal.m, folder / "flight-thrust.png")
             return {**vehicle.to_dict(self.nominal), "model": "quadrotor-identified.json",
-                    "rotor_model": "rotor-refined.json"}
+                    "rotor_model": "rotor-refined.json", "plot": "flight-thrust.png"}
 
-        return self._step("vehicle", {}, {"ingest": ingest_step.key, "base": base_step.key}, work)
+        return self._step("vehicle", {"nominal": self.nominal.to_dict()},
+                          {"ingest": ingest_step.key, "base": base_step.key}, work)
 
     def _split(self) -> tuple[list[str], list[str]]:
         logs = list(self.opts.logs)
@@ -207,7 +216,7 @@ class _Pipeline:
             return logs, list(self.opts.validate)
         return (logs[:-1], logs[-1:]) if len(logs) > 1 else (logs, [])
 
-    def rate_model(self, vehicle_step: StepResult) -> tuple[StepResult, dict]:
+    def rate_model(self, ingest_step: StepResult, vehicle_step: StepResult) -> tuple[StepResult, dict]:
         params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
         rotor = load_model(vehicle_step.folder / "rotor-refined.json")
         lag = vehicle_step.result["actuator_time_constant_s"]
@@ -259,8 +268,10 @@ class _Pipeline:
                                     max(train.vbat_range[1], val.vbat_range[1]))),
             }
 
-        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed},
-                          {"vehicle": vehicle_step.key} | {p: self.hashes[p] for p in train_paths + val_paths},
+        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "nominal": self.nominal.to_dict()},
+                          {"vehicle": vehicle_step.key, "ingest": ingest_step.key,
+                           "train": [self.hashes[p] for p in train_paths],
+                           "validation": [self.hashes[p] for p in val_paths]},
                           work)
         return step, {"train": train, "validation": val}
 
@@ -312,6 +323,8 @@ class _Pipeline:
                              "vbat_range": list(vrange) if vrange else None}
                     try:
                         verdict = analyse(monitor)
+                    except (SpecificationError, ModelValidationError):
+                        raise                    # bad options or a bad model: an error, never a verdict
                     except ReachError as exc:
                         entry.update({"verdict": "unknown", "reason": f"analysis stopped: {exc}",
                                       "time_s": time.perf_counter() - start, "symbolic_states": 0,
@@ -329,13 +342,7 @@ class _Pipeline:
                     verdicts.append(entry)
             (folder / "verdicts.json").write_text(json.dumps(verdicts, indent=2, default=str) + "\n")
             (folder / "actuator.json").write_text(json.dumps(actuator.to_dict(), indent=2) + "\n")
-            run_dir = self.opts.out
-            common = (f"--actuator {run_dir / 'verify' / 'actuator.json'} --x0 {opts.x0} --period {opts.period}")
-            (folder / "commands.txt").write_text(
-                "# re-run the refined verdicts from the saved models alone (add --monitor ... --json)\n"
-                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller {opts.nominal} {common}\n"
-                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller "
-                f"{run_dir / 'vehicle' / 'quadrotor-identified.json'} --lag-aware {common}\n")
+            (folder / "commands.txt").write_text(verify_commands(opts.nominal, opts.x0, opts.period))
             return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
                     "gains_flown": {"K_I": flown.K_I.tolist(), "K_f": flown.K_f.tolist()},
                     "gains_redesigned": {"K_I": redesigned.K_I.tolist(), "K_f": redesigned.K_f.tolist(),
@@ -343,8 +350,70 @@ class _Pipeline:
                     "actuator": actuator.to_dict(), "vbat_range": list(vbat)}
 
         options = {"x0": opts.x0, "monitors": list(opts.monitors), "period": opts.period,
-                   "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict()}
+                   "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict(),
+                   "commands": verify_commands(opts.nominal, opts.x0, opts.period)}
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
+
+
+def verify_commands(nominal: str, x0: str, period: float) -> str:
+    """``verify/commands.txt``: the refined verdicts re-run from the saved files alone.
+
+    A bash script: it changes to the run folder it lies in, so the run folder
+    may be moved, and every word is quoted (:func:`shlex.join`), so no path or
+    option can break a command or run one of its own.
+    """
+    common = ["--actuator", "verify/actuator.json", "--x0", x0, "--period", repr(float(period))]
+    model = "conformance/pwa-refined.json"
+    lines = [["quadid", "verify", model, "--controller", str(Path(nominal).resolve()), *common],
+             ["quadid", "verify", model, "--controller", "vehicle/quadrotor-identified.json", "--lag-aware",
+              *common]]
+    return ("# re-run the refined verdicts from the saved models alone: bash verify/commands.txt "
+            "(add --monitor ... --json)\n"
+            'cd "$(dirname "$0")/.." || exit 1\n'
+            + "".join(shlex.join(line) + "\n" for line in lines))
+
+
+def _work_entry(w: LogWork) -> dict[str, Any]:
+    """What the ingest step records of one log (JSON; all a later run needs to reuse it)."""
+    return {"path": w.path, "parquet": w.parquet, "summary": w.summary,
+            "flight_fit": None if w.flight_fit is None else w.flight_fit.to_dict(),
+            "flight_fit_error": w.flight_fit_error, "peak_rss_mb": w.peak_rss_mb}
+
+
+def _work_of(entry: dict[str, Any]) -> LogWork:
+    """The :class:`LogWork` of an ingest entry (never unpickled: the step state is JSON)."""
+    fit = entry["flight_fit"]
+    return LogWork(entry["path"], entry["summary"], entry["parquet"],
+                   None if fit is None else FlightRotorFit.from_dict(fit), entry["flight_fit_error"],
+                   entry["peak_rss_mb"])
+
+
+def check_options(opts: RunOptions) -> None:
+    """Refuse options the verify step would refuse, before any step runs.
+
+    Raises
+    ------
+    SpecificationError
+        On a malformed ``x0`` or monitor, a variable that is no state of the
+        rate loops, or a period that is not a multiple of the analyses' steps.
+    IdentError
+        On no logs, or a non-positive number of workers.
+    """
+    if not opts.logs:
+        raise IdentError("no flight logs given")
+    if opts.workers < 1:
+        raise IdentError(f"workers must be >= 1, got {opts.workers}")
+    states = set(RATE_STATES)
+    unknown = set(parse_intervals(opts.x0, "--x0")) - states
+    for text in opts.monitors:
+        monitor = parse_monitor(text, opts.period)
+        unknown |= set(getattr(monitor, "target", {})) - states
+    if unknown:
+        raise SpecificationError(f"unknown variable(s) {sorted(unknown)}; the states are {', '.join(RATE_STATES)}")
+    for what, step in (("the nominal analysis' step", TaylorZonotope().step), ("the rate model's dt", rates.RATE_DT)):
+        n = round(opts.period / step)
+        if n < 1 or not math.isclose(n * step, opts.period, rel_tol=1e-9):
+            raise SpecificationError(f"--period {opts.period:g} s is not a multiple of {what} ({step:g} s)")
 
 
 def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: None) -> dict[str, Any]:
@@ -362,15 +431,20 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     dict
         The run document (also written to ``<out>/run.json``).
     """
-    if not opts.logs:
-        raise IdentError("no flight logs given")
+    check_options(opts)
+    with RunStore(opts.out, resume=opts.resume) as store:
+        return _run(_Pipeline(opts, store, tick), tick)
+
+
+def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
+    """Every step, run.json and the report, while the run folder is locked."""
+    opts = pipe.opts
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     t0 = time.perf_counter()
-    pipe = _Pipeline(opts, tick)
     base = pipe.rotor()
     ingest, works = pipe.ingest(base)
     vehicle = pipe.vehicle(base, ingest, works)
-    rates_step, data = pipe.rate_model(vehicle)
+    rates_step, data = pipe.rate_model(ingest, vehicle)
     conf = pipe.conformance(rates_step, data)
     verify = pipe.verify(vehicle, conf)
     tick("report")
@@ -391,7 +465,7 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     }
     doc["run"]["analysis_s"] = time.perf_counter() - t0
     report_start = time.perf_counter()
-    _report(doc, opts.out, list(pipe.logs.values()))
+    _report(doc, opts.out)
     doc["steps"].append({"name": "report", "folder": ".", "seconds": time.perf_counter() - report_start,
                          "reused": False})
     doc["run"]["total_s"] = time.perf_counter() - t0
@@ -404,14 +478,10 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> None:
-    """Render ``report.html`` from a run document (figures are in the step folders) and its logs."""
+def _report(doc: dict[str, Any], out: Path) -> None:
+    """Render ``report.html`` from a run document; every figure it shows was written by its step (and checked
+    on ``--resume`` against the step's record of its files)."""
     logs = [entry for entry in (w.get("summary") for w in doc["logs"]) if entry]
-    mass = doc["vehicle"]["mass_kg"]
-    fig = out / "vehicle" / "flight-thrust.png"
-    if not fig.exists():
-        plot_flight_thrust(flights, load_model(out / "vehicle" / "rotor-refined.json"),
-                           mass, fig)
     r, v, c = doc["rates"], doc["vehicle"], doc["conformance"]
     sections = [
         {"title": "Rotor map",
@@ -421,7 +491,7 @@ def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> Non
                      "rows": [[i + 1, g["value"], f"[{g['ci95'][0]:.4f}, {g['ci95'][1]:.4f}]"]
                               for i, g in enumerate(v["thrust_gains"])]}],
          "images": ([{"src": f"rotor/{doc['rotor']['plot']}", "alt": "thrust-stand fit"}] if doc["rotor"]["plot"]
-                    else []) + [{"src": "vehicle/flight-thrust.png", "alt": "in-flight thrust fit and residuals"}]},
+                    else []) + [{"src": f"vehicle/{doc['vehicle']['plot']}", "alt": "in-flight thrust fit and residuals"}]},
         {"title": "Identified vehicle",
          "text": f"Pooled from {v['logs_pooled']} log(s); actuator time constant "
                  f"{v['actuator_time_constant_s'] * 1e3:.1f} ms. Not identified: {'; '.join(v['not_identified'])}."
