@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
 from ident.errors import IdentError
+from ident.modelio import read_json
 
 from .output import emit_json
 
@@ -28,11 +28,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _verdicts(path: str) -> dict[tuple[str, str, str], dict[str, Any]]:
     file = Path(path) / "run.json" if Path(path).is_dir() else Path(path)
+    doc = read_json(file, IdentError)
     try:
-        doc = json.loads(file.read_text())
         return {(v["model"], v["controller"], v["monitor"]): v for v in doc["verify"]["verdicts"]}
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise IdentError(f"{file}: not a quadid run document ({exc})") from None
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise IdentError(f"{file}: not a quadid run document (no {exc})") from None
 
 
 def _bounds(v: dict[str, Any] | None) -> str:

@@ -22,49 +22,54 @@ import argparse
 import math
 from dataclasses import asdict
 
-from ident.errors import IdentError
+from ident.errors import OptionError
 from ident.modelio import load_model
 
 from .modelpath import resolve_model
+from .numbers import positive, real
 from .output import emit_json
 
 DEFAULT_MODEL = "models/crazyflie1-paper.json"
+#: Largest pole magnitude (and natural frequency) [rad/s], and damping ratio, a design may ask for.
+MAX_POLE, MAX_ZETA = 1e4, 100.0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add ``design`` and its ``rate`` and ``outer`` actions."""
     p = subparsers.add_parser("design", help="controller gains by pole placement (rate loop, outer loops)")
     p.add_argument("loop", choices=("rate", "outer"), help="which loop to design")
-    p.add_argument("--model", default=None, help=f"quadrotor model file (default {DEFAULT_MODEL})")
-    p.add_argument("--poles", default=None, help="two rate-loop poles, e.g. --poles=-14.142+14.142j,-14.142-14.142j")
-    p.add_argument("--wn", type=float, default=None, help="rate-loop natural frequency [rad/s] (with --zeta)")
-    p.add_argument("--zeta", type=float, default=None, help="rate-loop damping ratio (with --wn)")
-    p.add_argument("--ratio", type=float, default=5.0, help="outer-loop time-scale separation, 5..8 (default 5)")
+    p.add_argument("--model", default=None, help=f"rate: quadrotor model file (default {DEFAULT_MODEL})")
+    p.add_argument("--poles", default=None,
+                   help=f"two rate-loop poles, |p| <= {MAX_POLE:g} rad/s, e.g. --poles=-14.142+14.142j,-14.142-14.142j")
+    p.add_argument("--wn", type=positive(MAX_POLE, "rad/s"), default=None,
+                   help=f"rate-loop natural frequency, at most {MAX_POLE:g} rad/s (with --zeta)")
+    p.add_argument("--zeta", type=positive(MAX_ZETA), default=None,
+                   help=f"rate-loop damping ratio, at most {MAX_ZETA:g} (with --wn)")
+    p.add_argument("--ratio", type=real(5.0, 8.0), default=None,
+                   help="outer: time-scale separation, 5..8 (default 5)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)
-
-
-class DesignOptionError(IdentError, ValueError):
-    """Bad pole or ratio options on the command line."""
 
 
 def parse_poles(args: argparse.Namespace) -> tuple[complex, complex]:
     """The rate-loop poles from ``--poles`` or ``--wn``/``--zeta`` (default: the paper's)."""
     if args.poles is not None and (args.wn is not None or args.zeta is not None):
-        raise DesignOptionError("give either --poles or --wn/--zeta, not both")
+        raise OptionError("give either --poles or --wn/--zeta, not both")
     if args.poles is not None:
         try:
             poles = tuple(complex(tok.strip().replace(" ", "")) for tok in args.poles.split(","))
         except ValueError:
-            raise DesignOptionError(f"--poles {args.poles!r}: not two comma-separated complex numbers") from None
+            raise OptionError(f"--poles {args.poles!r}: not two comma-separated complex numbers") from None
         if len(poles) != 2:
-            raise DesignOptionError(f"--poles {args.poles!r}: need exactly two poles, got {len(poles)}")
+            raise OptionError(f"--poles {args.poles!r}: need exactly two poles, got {len(poles)}")
+        if not all(math.isfinite(p.real) and math.isfinite(p.imag) and abs(p) <= MAX_POLE for p in poles):
+            raise OptionError(f"--poles {args.poles!r}: poles must be finite with |p| <= {MAX_POLE:g} rad/s")
         return poles  # type: ignore[return-value]
     if args.wn is not None or args.zeta is not None:
         if args.wn is None or args.zeta is None:
-            raise DesignOptionError("--wn and --zeta go together")
+            raise OptionError("--wn and --zeta go together")
         if not (args.wn > 0 and args.zeta > 0):
-            raise DesignOptionError("--wn and --zeta must be positive")
+            raise OptionError("--wn and --zeta must be positive")
         re = -args.zeta * args.wn
         if args.zeta < 1:
             im = args.wn * math.sqrt(1 - args.zeta**2)
@@ -87,10 +92,13 @@ def run(args: argparse.Namespace) -> int:
 
     poles = parse_poles(args)
     if args.loop == "outer":
+        if args.model is not None:
+            raise OptionError("--model applies to design rate only")
+        args.ratio = 5.0 if args.ratio is None else args.ratio
         try:
             outer = design_outer(poles, ratio=args.ratio)
         except ValueError as exc:
-            raise DesignOptionError(str(exc)) from None
+            raise OptionError(str(exc)) from None
         lam1 = rate_bandwidth(poles) / args.ratio
         doc = {
             "ratio": args.ratio,
@@ -110,14 +118,16 @@ def run(args: argparse.Namespace) -> int:
             for k, v in doc["gains"].items():
                 print(f"  {k:8s} {v}")
         return 0
+    if args.ratio is not None:
+        raise OptionError("--ratio applies to design outer only")
     path = resolve_model(args.model, DEFAULT_MODEL)
     model = load_model(path)
     if not isinstance(model, QuadrotorParams):
-        raise DesignOptionError(f"{path}: a {type(model).__name__}, not a quadrotor model")
+        raise OptionError(f"{path}: a {type(model).__name__}, not a quadrotor model")
     try:
         gains = design_rate(model.J, poles)
     except ValueError as exc:
-        raise DesignOptionError(str(exc)) from None
+        raise OptionError(str(exc)) from None
     axes = {
         axis: {"K_I": float(gains.K_I[i]), "K_f": float(gains.K_f[i]), "J": float(model.J[i]), "poles": _pairs(gains.poles)}
         for i, axis in enumerate("pqr")

@@ -23,8 +23,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .names import RATES_ROTOR_LAG_S, comma_list
+from .numbers import file_path, image_path, integer, modes, positive, real, seed
 from .output import emit_json
 from .readopts import add_read_options, read_with_options
+
+#: Most modes, largest local data set and longest sample time the command accepts.
+MAX_MODES, MAX_LOCAL_SIZE, MAX_DT_S = 20, 100_000, 10.0
 
 if TYPE_CHECKING:
     import numpy as np
@@ -47,20 +51,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--regressors", nargs="+", metavar="COL",
                      help="regressor columns, space- or comma-separated, 'x[-j]' for lags")
     src.add_argument("--preset", choices=["rates"], help="rates: (p, q, r, torques) -> next (p, q, r) at 100 Hz")
-    p.add_argument("--modes", default="auto", help="number of modes, or 'auto' (BIC) [default: auto]")
-    p.add_argument("--max-modes", type=int, default=5, help="largest number of modes tried by 'auto' [5]")
-    p.add_argument("--local-size", type=int, default=None, help="local data set size c [2(n+1)+2]")
+    p.add_argument("--modes", type=modes(MAX_MODES), default="auto",
+                   help=f"number of modes up to {MAX_MODES}, or 'auto' (BIC) [default: auto]")
+    p.add_argument("--max-modes", type=integer(1, MAX_MODES), default=5,
+                   help=f"largest number of modes tried by 'auto', at most {MAX_MODES} [5]")
+    p.add_argument("--local-size", type=integer(2, MAX_LOCAL_SIZE), default=None,
+                   help="local data set size c [2(n+1)+2]")
     p.add_argument("--validate", nargs="+", metavar="DATA", default=None, help="validation logs or tables")
-    p.add_argument("--dt", type=float, default=None, help="sample time [s] (logs: 0.01; tables: 1)")
+    p.add_argument("--dt", type=positive(MAX_DT_S, "s"), default=None,
+                   help=f"sample time, at most {MAX_DT_S:g} s (logs: 0.01; tables: 1)")
     p.add_argument("--static", action="store_true",
                    help="outputs on the same row as the regressors (a static regression table); "
                         "default: a time series, outputs at the next row")
-    p.add_argument("--rotor-lag", type=float, default=RATES_ROTOR_LAG_S, metavar="SECONDS",
-                   help=f"rates: rotor time constant applied to the PWM torques [{RATES_ROTOR_LAG_S}]")
-    p.add_argument("--seed", type=int, default=0, help="random seed [0]")
-    p.add_argument("-o", "--out", dest="model_out", default=None, help="write the model JSON here")
+    p.add_argument("--rotor-lag", type=real(0.0, 1.0, unit="s"), default=None, metavar="SECONDS",
+                   help=f"--preset rates: rotor time constant applied to the PWM torques, 0..1 s [{RATES_ROTOR_LAG_S}]")
+    p.add_argument("--seed", type=seed, default=0, help="random seed [0]")
+    p.add_argument("-o", "--out", dest="model_out", type=file_path, default=None, help="write the model JSON here")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="plot the regions and the fit")
+    p.add_argument("--plot", type=image_path, default=None, metavar="FILE.png", help="plot the regions and the fit")
     add_read_options(p)
     p.set_defaults(func=run)
 
@@ -92,12 +100,15 @@ def _design(
     if args.preset == "rates":
         if args.static:
             raise FitError("--static applies to tables given with --regressors, not to --preset rates")
+        args.rotor_lag = RATES_ROTOR_LAG_S if args.rotor_lag is None else args.rotor_lag
         dt = args.dt or RATE_DT
         data = rate_data([read_with_options(p, args) for p in paths], dt=dt, time_constant=args.rotor_lag)
         X, Y, seg = rate_design(data)
         return X, Y, seg, RATE_REGRESSORS, RATE_OUTPUTS, dt
     if not args.output:
         raise FitError("--output is required with --regressors")
+    if args.rotor_lag is not None:
+        raise FitError("--rotor-lag applies to --preset rates only")
     dt = args.dt or (1.0 if all(_is_table(p) for p in paths) else RATE_DT)
     frames = []
     for i, path in enumerate(paths):

@@ -45,12 +45,25 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ident.errors import FitError
-from ident.modelio import file_sha256, load_model, make_provenance, save_model
+from ident.errors import FitError, OptionError
+from ident.modelio import QUADROTOR_RANGES, file_sha256, load_model, make_provenance, save_model
 
 from .names import PUBLISHED_MAPS, ROTOR_FAMILIES
+from .numbers import file_path, image_path, integer, positive, real, real_list
 from .output import emit_json
 from .readopts import add_read_options, read_with_options
+
+#: Ranges of the in-flight options (those of :data:`ident.modelio.QUADROTOR_RANGES` where they are model fields).
+MAX_MASS_KG = QUADROTOR_RANGES["m"][1]
+INERTIA_RANGE = QUADROTOR_RANGES["Jx"]
+ARM_RANGE = QUADROTOR_RANGES["arm"]
+MAX_RATE_HZ = 10_000.0
+#: Options of one mode only: (dest, flag, default).
+_STAND_ONLY = (("family", "--family", "auto"), ("method", "--method", "auto"), ("validate", "--validate", []),
+               ("folds", "--folds", 5), ("plot", "--plot", None), ("columns", "--columns", None),
+               ("force_unit", "--force-unit", "g"), ("motors", "--motors", 4))
+_FLIGHT_ONLY = (("base", "--base", "firmware_cf21_legacy"), ("mass", "--mass", None), ("inertia", "--inertia", None),
+                ("arm", "--arm", 0.046), ("config", "--config", "X"), ("rate", "--rate", 500.0))
 
 if TYPE_CHECKING:
     from ident.rotor.fit import RotorFit
@@ -69,27 +82,35 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("data", nargs="+", metavar="DATA", help="thrust-stand CSV tables (one flight log with --flight)")
-    p.add_argument("--family", default="auto", choices=["auto", *ROTOR_FAMILIES], help="model family (default auto)")
-    p.add_argument("--method", default="auto", choices=["auto", "steady", "dynamic"],
-                   help="steady rows only, or fit through the stand's lag (default auto)")
-    p.add_argument("--validate", nargs="+", default=[], metavar="DATA", help="separate validation tables")
-    p.add_argument("--folds", type=int, default=5, help="cross-validation folds by PWM level (default 5)")
-    p.add_argument("-o", "--output", metavar="FILE", help="write the model file (e.g. models/rotor-NAME.json)")
+    p.add_argument("-o", "--output", type=file_path, metavar="FILE",
+                   help="write the model file (e.g. models/rotor-NAME.json)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
-    p.add_argument("--plot", metavar="FILE.png", help="save a figure of data, fit and residuals")
-    p.add_argument("--columns", metavar="MAP",
-                   help="column map pwm=COL,vbat=COL,force=COL[,rpm=COL+COL+...] (default: Bitcraze layout)")
-    p.add_argument("--force-unit", default="g", choices=("g", "kg", "N"), help="unit of the force column")
-    p.add_argument("--motors", type=int, default=4, help="motors the force column is the total of (default 4)")
+    stand = p.add_argument_group("thrust-stand tables (not with --flight)")
+    stand.add_argument("--family", default=None, choices=["auto", *ROTOR_FAMILIES], help="model family (default auto)")
+    stand.add_argument("--method", default=None, choices=["auto", "steady", "dynamic"],
+                       help="steady rows only, or fit through the stand's lag (default auto)")
+    stand.add_argument("--validate", nargs="+", default=None, metavar="DATA", help="separate validation tables")
+    stand.add_argument("--folds", type=integer(2, 100), default=None,
+                       help="cross-validation folds by PWM level, 2..100 (default 5)")
+    stand.add_argument("--plot", type=image_path, metavar="FILE.png", help="save a figure of data, fit and residuals")
+    stand.add_argument("--columns", metavar="MAP",
+                       help="column map pwm=COL,vbat=COL,force=COL[,rpm=COL+COL+...] (default: Bitcraze layout)")
+    stand.add_argument("--force-unit", default=None, choices=("g", "kg", "N"), help="unit of the force column (g)")
+    stand.add_argument("--motors", type=integer(1, 16), default=None,
+                       help="motors the force column is the total of, 1..16 (default 4)")
     flight = p.add_argument_group("in-flight identification")
     flight.add_argument("--flight", action="store_true", help="DATA is one flight log, not thrust-stand tables")
-    flight.add_argument("--base", default="firmware_cf21_legacy",
-                        help=f"base rotor map: a model file or one of {', '.join(PUBLISHED_MAPS)}")
-    flight.add_argument("--mass", type=float, help="vehicle mass [kg]")
-    flight.add_argument("--inertia", metavar="JX,JY,JZ", help="principal inertias [kg m^2]")
-    flight.add_argument("--arm", type=float, default=0.046, help="arm length [m] (default 0.046)")
-    flight.add_argument("--config", default="X", choices=("X", "+"), help="frame layout (default X)")
-    flight.add_argument("--rate", type=float, default=500.0, help="resampling rate of the log [Hz] (default 500)")
+    flight.add_argument("--base", default=None,
+                        help=f"base rotor map: a model file or one of {', '.join(PUBLISHED_MAPS)} "
+                             "(default firmware_cf21_legacy)")
+    flight.add_argument("--mass", type=positive(MAX_MASS_KG, "kg"), help=f"vehicle mass, at most {MAX_MASS_KG:g} kg")
+    flight.add_argument("--inertia", type=real_list(3, *INERTIA_RANGE, unit="kg m^2"), metavar="JX,JY,JZ",
+                        help="principal inertias [kg m^2]")
+    flight.add_argument("--arm", type=real(*ARM_RANGE, unit="m"), default=None,
+                        help=f"arm length, {ARM_RANGE[0]:g}..{ARM_RANGE[1]:g} m (default 0.046)")
+    flight.add_argument("--config", default=None, choices=("X", "+"), help="frame layout (default X)")
+    flight.add_argument("--rate", type=positive(MAX_RATE_HZ, "Hz"), default=None,
+                        help=f"resampling rate of the log, at most {MAX_RATE_HZ:g} Hz (default 500)")
     add_read_options(p)
     p.set_defaults(func=run)
 
@@ -156,24 +177,27 @@ def _base_map(name: str) -> RotorMap:
     return model
 
 
+def _options_of(args: argparse.Namespace) -> None:
+    """Refuse the options of the other mode (stand tables or ``--flight``); fill this mode's defaults."""
+    own, other, mode = ((_FLIGHT_ONLY, _STAND_ONLY, "with --flight") if args.flight
+                        else (_STAND_ONLY, _FLIGHT_ONLY, "without --flight"))
+    given = [flag for dest, flag, _ in other if getattr(args, dest) is not None]
+    if given:
+        raise OptionError(f"{', '.join(given)} do not apply {mode}")
+    for dest, _, default in own:
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
+
+
 def run_flight(args: argparse.Namespace) -> int:
     """In-flight identification from one log; returns the exit code."""
     from ident.rotor.flight import fit_rotor_flight
 
     if len(args.data) != 1:
         raise FitError("--flight fits one flight log per run")
-    if args.plot or args.validate:
-        raise FitError("--plot and --validate are for thrust-stand fits, not with --flight")
     if args.output and args.mass is None:
         raise FitError("-o with --flight needs --mass (without it the thrust is known only per unit mass)")
-    inertia = None
-    if args.inertia:
-        try:
-            inertia = [float(v) for v in args.inertia.split(",")]
-        except ValueError:
-            raise FitError(f"--inertia: expected JX,JY,JZ, got {args.inertia!r}") from None
-        if len(inertia) != 3:
-            raise FitError(f"--inertia: expected 3 values, got {args.inertia!r}")
+    inertia = None if args.inertia is None else list(args.inertia)
     log = read_with_options(args.data[0], args)
     fit = fit_rotor_flight(log.to_frame(args.rate), _base_map(args.base), rate_hz=args.rate, mass=args.mass,
                            inertia=inertia, arm=args.arm, config=args.config)
@@ -207,6 +231,7 @@ def run_flight(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Fit, save, plot and report; returns the exit code."""
+    _options_of(args)
     if args.flight:
         return run_flight(args)
     from ident.rotor.fit import fit_rotor_stand, plot_rotor_fit

@@ -25,15 +25,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ident.errors import IdentError
+from ident.errors import OptionError
 from ident.modelio import load_model
 
 from .modelpath import resolve_model
 from .names import FLIGHT_SCENARIOS
+from .numbers import file_path, image_path, real, seed
 from .output import emit_json
 
 DEFAULT_MODEL = "models/crazyflie1-paper.json"
 CLOSED_LOOP_SCENARIOS = ("paper-rates",)
+#: Shortest and longest simulated flight [s].
+MIN_DURATION_S, MAX_DURATION_S = 0.1, 3600.0
+#: Options of one mode only: (dest, flag, default).
+_SCENARIO_ONLY = (("model", "--model", None), ("plot", "--plot", None))
+_FLIGHT_ONLY = (("output", "-o", None), ("seed", "--seed", 0), ("duration", "--duration", None),
+                ("format", "--format", None), ("variables", "--variables", "full"), ("mass", "--mass", 0.029),
+                ("config", "--config", "X"), ("controller_hz", "--controller-hz", 500.0))
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -43,22 +51,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     what.add_argument("--scenario", choices=CLOSED_LOOP_SCENARIOS, help="a closed-loop experiment of the paper")
     what.add_argument("--flight", choices=FLIGHT_SCENARIOS, help="fly a scenario in the flight simulator")
     p.add_argument("--model", default=None, help=f"quadrotor model for --scenario (default {DEFAULT_MODEL})")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="save a figure of the responses")
-    p.add_argument("-o", "--output", default=None, help="log file to write (--flight)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (--flight; default 0)")
-    p.add_argument("--duration", type=float, default=None, help="flight time [s] (--flight)")
+    p.add_argument("--plot", type=image_path, default=None, metavar="FILE.png",
+                   help="save a figure of the responses (--scenario)")
+    p.add_argument("-o", "--output", type=file_path, default=None, help="log file to write (--flight)")
+    p.add_argument("--seed", type=seed, default=None, help="random seed (--flight; default 0)")
+    p.add_argument("--duration", type=real(MIN_DURATION_S, MAX_DURATION_S, unit="s"), default=None,
+                   help=f"flight time, {MIN_DURATION_S:g}..{MAX_DURATION_S:g} s (--flight; the scenario's)")
     p.add_argument("--format", choices=("usd", "csv"), default=None, help="log format (--flight)")
-    p.add_argument("--variables", choices=("full", "ident"), default="full", help="logged variable set (--flight)")
-    p.add_argument("--mass", type=float, default=0.029, help="true take-off mass [kg] (--flight; default 0.029)")
-    p.add_argument("--config", choices=("X", "+"), default="X", help="frame of the simulated vehicle (--flight)")
-    p.add_argument("--controller-hz", type=float, default=500.0,
-                   help="controller and logging rate [Hz] (--flight; 500 as the firmware, 100 as the paper)")
+    p.add_argument("--variables", choices=("full", "ident"), default=None, help="logged variable set (--flight; full)")
+    p.add_argument("--mass", type=real(0.0, 1.0, open_lo=True, open_hi=True, unit="kg"), default=None,
+                   help="true take-off mass, in (0, 1) kg (--flight; default 0.029)")
+    p.add_argument("--config", choices=("X", "+"), default=None, help="frame of the simulated vehicle (--flight; X)")
+    p.add_argument("--controller-hz", type=real(50.0, 2000.0, unit="Hz"), default=None,
+                   help="controller and logging rate, 50..2000 Hz (--flight; 500 as the firmware, 100 as the paper)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)
 
 
-class SimulateOptionError(IdentError, ValueError):
-    """Bad option combination for ``quadid simulate``."""
+def _options_of(args: argparse.Namespace, mode: str) -> None:
+    """Refuse the options of the other mode; fill this mode's defaults."""
+    own, other = (_SCENARIO_ONLY, _FLIGHT_ONLY) if mode == "--scenario" else (_FLIGHT_ONLY, _SCENARIO_ONLY)
+    given = [flag for dest, flag, _ in other if getattr(args, dest) is not None]
+    if given:
+        raise OptionError(f"{', '.join(given)} do not apply with {mode}")
+    for dest, _, default in own:
+        if getattr(args, dest) is None:
+            setattr(args, dest, default)
 
 
 def _plot_paper_rates(result, path: str) -> None:
@@ -91,7 +109,7 @@ def _run_paper_rates(args: argparse.Namespace) -> int:
     path = resolve_model(args.model, DEFAULT_MODEL)
     model = load_model(path)
     if not isinstance(model, QuadrotorParams):
-        raise SimulateOptionError(f"{path}: a {type(model).__name__}, not a quadrotor model")
+        raise OptionError(f"{path}: a {type(model).__name__}, not a quadrotor model")
     result = simulate_paper_rates(model.J, design_rate(model.J), PAPER_INITIAL_RATES)
     axes = {
         a: {
@@ -133,15 +151,9 @@ def _run_flight(args: argparse.Namespace) -> int:
     from ident.vehicle.sim import crazyflie21, simulate_flight, write_flight
 
     if args.output is None:
-        raise SimulateOptionError("--flight needs -o OUT (the log file to write)")
+        raise OptionError("--flight needs -o OUT (the log file to write)")
     fmt = args.format or ("csv" if Path(args.output).suffix.lower() == ".csv" else "usd")
-    if args.duration is not None and not args.duration > 0:
-        raise SimulateOptionError(f"--duration must be positive, got {args.duration}")
-    if not 0.0 < args.mass < 1.0:
-        raise SimulateOptionError(f"--mass must be in kg (0..1), got {args.mass}")
     vehicle = crazyflie21(args.seed, mass=args.mass, config=args.config)
-    if not 50.0 <= args.controller_hz <= 2000.0:
-        raise SimulateOptionError(f"--controller-hz must be within 50..2000, got {args.controller_hz}")
     result = simulate_flight(args.flight, vehicle, seed=args.seed, duration=args.duration,
                              controller_hz=args.controller_hz)
     csv_step = max(int(round(result.controller_hz / 100.0)), 1)
@@ -168,5 +180,7 @@ def _run_flight(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the closed-loop experiment or the flight simulation."""
     if args.scenario is not None:
+        _options_of(args, "--scenario")
         return _run_paper_rates(args)
+    _options_of(args, "--flight")
     return _run_flight(args)
