@@ -87,6 +87,7 @@ import pandas as pd
 from ident.rotor.battery import BatteryParams
 from ident.vehicle.control import NestedController, OuterGains, RateGains, design_outer, design_rate
 from ident.errors import IdentError
+from ident.modelio import read_json
 from ident.rotor.motors import PWM_MAX, MotorParams, varied_motors
 from ident.vehicle.quadrotor import (
     G0,
@@ -636,7 +637,7 @@ def write_flight(
 def load_truth(log_path: str | Path) -> tuple[dict[str, Any], pd.DataFrame]:
     """Read the ground truth written beside a log by :func:`write_flight`."""
     json_path, table_path = truth_paths(log_path)
-    return json.loads(json_path.read_text()), pd.read_parquet(table_path)
+    return read_json(json_path), pd.read_parquet(table_path)
 
 
 # --------------------------------------------------------------------------- thrust stand

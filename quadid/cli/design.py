@@ -26,12 +26,14 @@ from ident.errors import OptionError
 from ident.modelio import load_model
 
 from .modelpath import resolve_model
-from .numbers import positive, real
+from .numbers import real
 from .output import emit_json
 
 DEFAULT_MODEL = "models/crazyflie1-paper.json"
-#: Largest pole magnitude (and natural frequency) [rad/s], and damping ratio, a design may ask for.
+#: Largest pole magnitude (and natural frequency) [rad/s], and damping ratio, a design may ask for;
+#: the smallest natural frequency and damping ratio.
 MAX_POLE, MAX_ZETA = 1e4, 100.0
+MIN_WN, MIN_ZETA = 1e-3, 1e-3
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,10 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", default=None, help=f"rate: quadrotor model file (default {DEFAULT_MODEL})")
     p.add_argument("--poles", default=None,
                    help=f"two rate-loop poles, |p| <= {MAX_POLE:g} rad/s, e.g. --poles=-14.142+14.142j,-14.142-14.142j")
-    p.add_argument("--wn", type=positive(MAX_POLE, "rad/s"), default=None,
-                   help=f"rate-loop natural frequency, at most {MAX_POLE:g} rad/s (with --zeta)")
-    p.add_argument("--zeta", type=positive(MAX_ZETA), default=None,
-                   help=f"rate-loop damping ratio, at most {MAX_ZETA:g} (with --wn)")
+    p.add_argument("--wn", type=real(MIN_WN, MAX_POLE, unit="rad/s"), default=None,
+                   help=f"rate-loop natural frequency, {MIN_WN:g}..{MAX_POLE:g} rad/s (with --zeta)")
+    p.add_argument("--zeta", type=real(MIN_ZETA, MAX_ZETA), default=None,
+                   help=f"rate-loop damping ratio, {MIN_ZETA:g}..{MAX_ZETA:g} (with --wn)")
     p.add_argument("--ratio", type=real(5.0, 8.0), default=None,
                    help="outer: time-scale separation, 5..8 (default 5)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
@@ -128,6 +130,9 @@ def run(args: argparse.Namespace) -> int:
         gains = design_rate(model.J, poles)
     except ValueError as exc:
         raise OptionError(str(exc)) from None
+    if not all(math.isfinite(k) and k > 0 for k in (*gains.K_I.tolist(), *gains.K_f.tolist())):
+        raise OptionError(f"poles {', '.join(f'{p:.4g}' for p in poles)} give gains that are not finite and "
+                          "positive (too close to the imaginary axis?)")
     axes = {
         axis: {"K_I": float(gains.K_I[i]), "K_f": float(gains.K_f[i]), "J": float(model.J[i]), "poles": _pairs(gains.poles)}
         for i, axis in enumerate("pqr")

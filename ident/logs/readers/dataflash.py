@@ -42,7 +42,7 @@ import numpy as np
 from pymavlink import DFReader
 
 from ident.errors import LogFormatError
-from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream
+from ident.logs.flightlog import FlightLog, LogIssue, LogMeta, Stream, make_stream, unique_name
 from ident.modelio import file_sha256
 from ident.logs.schema import SignalSpec
 from ident.logs.readers.mavlink_presets import DATAFLASH_SIGNALS
@@ -276,7 +276,8 @@ def _build(name: str, gathered: _Gathered, signals: Mapping[str, SignalSpec],
     time_fields = {n for n, _ in _TIME_FIELDS}
     for i, column in enumerate(fmt.columns):
         if column not in time_fields and i < len(fmt.msg_fmts):
-            raw.update(_column(fmt, i, rows))
+            for field_name, values in _column(fmt, i, rows).items():
+                raw[unique_name(field_name, raw)] = values      # a FMT may name two fields alike
     return make_stream(name, t_ns, raw, signals)
 
 

@@ -175,7 +175,7 @@ def parquet_frame(path: str, issues: list[LogIssue]) -> pd.DataFrame:
         table = table.rename_columns(names)
     try:
         return table.to_pandas()
-    except (pa.ArrowException, ValueError, KeyError, TypeError, UnicodeDecodeError, IndexError) as exc:
+    except (pa.ArrowException, ValueError, KeyError, TypeError, IndexError, RecursionError) as exc:
         issues.append(LogIssue("bad_metadata", f"the file's pandas metadata is damaged ({type(exc).__name__}); "
                                                "the columns were read without it"))
     try:

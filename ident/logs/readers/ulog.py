@@ -34,6 +34,9 @@ from ident.modelio import file_sha256
 
 MAGIC = b"ULog\x01\x12\x35"
 _HEADER_BYTES = 16
+#: Type bytes of ULog messages (flag bits, format, info, multi info, parameter, default, add/remove
+#: subscription, data, logging, tagged logging, sync, dropout).
+_MESSAGE_TYPES = frozenset(b"BFIMPQARDLCSO")
 
 
 def _vector(field: str, target: str, n: int = 3) -> dict[str, SignalSpec]:
@@ -63,19 +66,27 @@ def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
     return None
 
 
-def _framing_end(path: str, size: int) -> int:
-    """Offset where the last message that fits in the file ends (``size`` if all do); the file is mapped, not read."""
+def _framing_end(path: str, size: int) -> int | None:
+    """Offset where a message cut by the end of the file starts, or ``None`` when none is.
+
+    The walk stops at the first header whose type is no ULog message type:
+    from there on the file is damaged (``pyulog`` resynchronises and says so),
+    not cut, and walking damaged bytes three at a time would cost more than
+    reading them. The file is mapped, not read.
+    """
     if size <= _HEADER_BYTES:
-        return size
+        return None
     pos = _HEADER_BYTES
     with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as data:
-        unpack = struct.Struct("<H").unpack_from
+        unpack = struct.Struct("<HB").unpack_from
         while pos + 3 <= size:
-            (msg_size,) = unpack(data, pos)
+            msg_size, msg_type = unpack(data, pos)
+            if msg_type not in _MESSAGE_TYPES:
+                return None
             if pos + 3 + msg_size > size:
                 return pos
             pos += 3 + msg_size
-    return pos
+    return pos if pos < size else None
 
 
 def read(
@@ -127,7 +138,7 @@ def read(
             "pyulog found corrupted messages and skipped them (to the next sync marker where there is one)",
         ))
     end = _framing_end(path, size)
-    if end < size:
+    if end is not None:
         issues.append(LogIssue(
             "truncated",
             f"the file ends {size - end} bytes into a message at offset {end}; it was dropped",
