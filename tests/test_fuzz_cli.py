@@ -138,8 +138,8 @@ def test_options_out_of_range_are_refused(argv, message):
     (["simulate", "--flight", "hover", "-o", "x.usd", "--plot", "p.png"], "--plot do not apply with --flight"),
     (["fit", "rotor", "d.csv", "--mass", "0.03"], "--mass do not apply without --flight"),
     (["fit", "rotor", "d.csv", "--flight", "--folds", "3"], "--folds do not apply with --flight"),
-    (["verify", "models/crazyflie1-paper.json", "--exog", "vbat=3:4"], "apply to pwa models only"),
-    (["verify", "models/pwa-rates-sim.json", "--relax", "mc4"], "apply to quadrotor models only"),
+    (["verify", "models/crazyflie1-paper.json", "--exog", "vbat=3:4"], "they are for pwa models"),
+    (["verify", "models/pwa-rates-sim.json", "--relax", "mc4"], "they are for quadrotor models"),
 ])
 def test_an_option_that_does_not_apply_is_an_error(argv, message, repo_root, capsys, monkeypatch):
     monkeypatch.chdir(repo_root)

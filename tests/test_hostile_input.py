@@ -50,6 +50,10 @@ def test_csv_time_beyond_int64_is_dropped_as_bad_time_not_wrapped(tmp_path: Path
     log = read_log(path)
     assert _kinds(log) == ["bad_time"] and log.issues[0].offset == 4
     assert log.stream("t").rows == 3 and list(log.stream("t")["x"]) == [1, 2, 5]
+    ns = tmp_path / "ns.csv"                              # 19-digit times in ns fit, one more does not
+    ns.write_text("t_ns,x\n1772421674099759102,1\n9223372036854775807,2\n9223372036854775808,3\n")
+    log = read_log(ns)
+    assert list(log.stream("ns").t_ns) == [1772421674099759102, 9223372036854775807] and _kinds(log) == ["bad_time"]
 
 
 def test_one_bad_byte_costs_one_row(tmp_path: Path) -> None:
@@ -154,6 +158,13 @@ def test_one_bad_fmt_record_costs_its_type_only(tmp_path: Path) -> None:
     log = read_log(path)
     assert _kinds(log) == ["bad_format"] and "IMU" in log.issues[0].message
     assert log.stream("BAT").rows == 20 and "IMU" not in log.streams
+    data = bytearray(path.read_bytes())
+    data[data.find(b"Q!f") + 1] = ord("f")
+    data[data.find(b"\xa3\x95\x80\x82") + 4] = 0          # IMU's FMT declares 0 bytes: pymavlink looped for ever
+    path.write_bytes(bytes(data))
+    log = read_log(path)
+    assert "bad_format" in _kinds(log) and "declared length 0" in log.issues[-1].message
+    assert log.stream("BAT").rows == 20
 
 
 def test_wide_json_messages_cost_bounded_time_and_memory(tmp_path: Path) -> None:

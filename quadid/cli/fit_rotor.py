@@ -45,9 +45,10 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from ident.errors import FitError, OptionError
+from ident.errors import FitError
 from ident.modelio import QUADROTOR_RANGES, file_sha256, load_model, make_provenance, save_model
 
+from .modes import apply_mode
 from .names import PUBLISHED_MAPS, ROTOR_FAMILIES
 from .numbers import file_path, image_path, integer, positive, real, real_list
 from .output import emit_json
@@ -177,18 +178,6 @@ def _base_map(name: str) -> RotorMap:
     return model
 
 
-def _options_of(args: argparse.Namespace) -> None:
-    """Refuse the options of the other mode (stand tables or ``--flight``); fill this mode's defaults."""
-    own, other, mode = ((_FLIGHT_ONLY, _STAND_ONLY, "with --flight") if args.flight
-                        else (_STAND_ONLY, _FLIGHT_ONLY, "without --flight"))
-    given = [flag for dest, flag, _ in other if getattr(args, dest) is not None]
-    if given:
-        raise OptionError(f"{', '.join(given)} do not apply {mode}")
-    for dest, _, default in own:
-        if getattr(args, dest) is None:
-            setattr(args, dest, default)
-
-
 def run_flight(args: argparse.Namespace) -> int:
     """In-flight identification from one log; returns the exit code."""
     from ident.rotor.flight import fit_rotor_flight
@@ -231,7 +220,10 @@ def run_flight(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Fit, save, plot and report; returns the exit code."""
-    _options_of(args)
+    if args.flight:
+        apply_mode(args, _FLIGHT_ONLY, _STAND_ONLY, "with --flight")
+    else:
+        apply_mode(args, _STAND_ONLY, _FLIGHT_ONLY, "without --flight")
     if args.flight:
         return run_flight(args)
     from ident.rotor.fit import fit_rotor_stand, plot_rotor_fit

@@ -29,6 +29,7 @@ from ident.errors import OptionError
 from ident.modelio import load_model
 
 from .modelpath import resolve_model
+from .modes import apply_mode
 from .names import FLIGHT_SCENARIOS
 from .numbers import file_path, image_path, real, seed
 from .output import emit_json
@@ -66,17 +67,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="controller and logging rate, 50..2000 Hz (--flight; 500 as the firmware, 100 as the paper)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)
-
-
-def _options_of(args: argparse.Namespace, mode: str) -> None:
-    """Refuse the options of the other mode; fill this mode's defaults."""
-    own, other = (_SCENARIO_ONLY, _FLIGHT_ONLY) if mode == "--scenario" else (_FLIGHT_ONLY, _SCENARIO_ONLY)
-    given = [flag for dest, flag, _ in other if getattr(args, dest) is not None]
-    if given:
-        raise OptionError(f"{', '.join(given)} do not apply with {mode}")
-    for dest, _, default in own:
-        if getattr(args, dest) is None:
-            setattr(args, dest, default)
 
 
 def _plot_paper_rates(result, path: str) -> None:
@@ -180,7 +170,7 @@ def _run_flight(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     """Run the closed-loop experiment or the flight simulation."""
     if args.scenario is not None:
-        _options_of(args, "--scenario")
+        apply_mode(args, _SCENARIO_ONLY, _FLIGHT_ONLY, "with --scenario")
         return _run_paper_rates(args)
-    _options_of(args, "--flight")
+    apply_mode(args, _FLIGHT_ONLY, _SCENARIO_ONLY, "with --flight")
     return _run_flight(args)

@@ -31,6 +31,7 @@ from ident.errors import OptionError
 from ident.modelio import load_model, read_document, read_json
 
 from .modelpath import resolve_model
+from .modes import apply_mode
 from .names import MAX_RELAX_CELLS
 from .numbers import file_path, image_path, positive, real
 from .output import emit_json
@@ -90,22 +91,13 @@ def relax_spec(text: str) -> str:
     raise argparse.ArgumentTypeError(f"expected mc1, mc4 or cells:K with K in 1..{MAX_RELAX_CELLS}, got {text!r}")
 
 
-#: Options that apply to one model type only, by type: (dest, flag).
+#: Options that apply to one model type only, by type: (dest, flag, default).
 _ONLY_FOR = {
-    "quadrotor": (("relax", "--relax"), ("box", "--box"), ("step", "--step"), ("spaceex", "--spaceex")),
-    "pwa": (("controller", "--controller"), ("exog", "--exog"), ("actuator", "--actuator"),
-            ("lag_aware", "--lag-aware")),
+    "quadrotor": (("relax", "--relax", "mc1"), ("box", "--box", None), ("step", "--step", None),
+                  ("spaceex", "--spaceex", None)),
+    "pwa": (("controller", "--controller", None), ("exog", "--exog", None), ("actuator", "--actuator", None),
+            ("lag_aware", "--lag-aware", False)),
 }
-
-
-def _refuse_foreign_options(args: argparse.Namespace, kind: str) -> None:
-    """An option of the other model type is an error, not ignored."""
-    for other, options in _ONLY_FOR.items():
-        if other == kind:
-            continue
-        given = [flag for dest, flag in options if getattr(args, dest) not in (None, False)]
-        if given:
-            raise OptionError(f"{', '.join(given)} apply to {other} models only; {args.model} is a {kind} model")
 
 
 def _check_steps(horizon: float | None, period: float, step: float) -> None:
@@ -140,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     kind = read_document(args.model)["type"]
     if kind not in _ONLY_FOR:
         raise SpecificationError(f"{args.model}: cannot verify a {kind!r} model (need quadrotor or pwa)")
-    _refuse_foreign_options(args, kind)
+    other = "pwa" if kind == "quadrotor" else "quadrotor"
+    apply_mode(args, _ONLY_FOR[kind], _ONLY_FOR[other], f"to a {kind} model ({args.model}); they are for {other} models")
     model = load_model(args.model)
     parse_monitor(args.monitor, args.period)
     if args.x0 is not None:
@@ -149,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
         box = parse_intervals(args.box, "--box") if args.box else None
         alg = TaylorZonotope() if args.step is None else TaylorZonotope(step=args.step)
         _check_steps(args.horizon, args.period, alg.step)
-        verdict = verify_nominal(model, args.relax or "mc1", args.x0, args.monitor, args.period, args.horizon,
+        verdict = verify_nominal(model, args.relax, args.x0, args.monitor, args.period, args.horizon,
                                  algorithm=alg, box=box)
     else:
         from ident.vehicle.control import design_rate, design_rate_lagged

@@ -179,7 +179,11 @@ class _Pipeline:
         # what is ingested does not depend on the order of the logs (the rates step does: it holds one back)
         inputs = {"logs": sorted([p, n, self.hashes[p]] for p, n in zip(paths, names)), "base": base_step.key}
         step = self._step("ingest", {"nominal": self.nominal.to_dict()}, inputs, work)
-        works = [_work_of(entry) for entry in step.result["logs"]]
+        try:
+            works = [_work_of(entry) for entry in step.result["logs"]]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise IdentError(f"{step.folder / 'step.json'}: not a valid ingest record ({exc!r}); "
+                             "run without --resume") from None
         # every later step reads the canonical export, so no log file is parsed twice
         self.logs = {w.path: FlightLog.from_parquet(step.folder / w.parquet) for w in works}
         return step, works
@@ -439,6 +443,8 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
 def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
     """Every step, run.json and the report, while the run folder is locked."""
     opts = pipe.opts
+    for stale in ("run.json", "report.html"):      # a run cut short leaves no document of an earlier one
+        (opts.out / stale).unlink(missing_ok=True)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     t0 = time.perf_counter()
     base = pipe.rotor()
@@ -470,7 +476,9 @@ def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
                          "reused": False})
     doc["run"]["total_s"] = time.perf_counter() - t0
     doc["report"] = "report.html"
-    (opts.out / "run.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    partial = opts.out / ".run.json.partial"
+    partial.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    partial.replace(opts.out / "run.json")
     return doc
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import struct
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -81,20 +82,28 @@ def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
 
 
 class _TolerantFormat(DFReader.DFFormat):
-    """A DataFlash layout that survives an unknown format character: its records are then skipped whole.
+    """A DataFlash layout that survives a damaged FMT record: its records are then skipped whole.
 
-    ``bad`` says what was wrong (``None`` for a good layout); a bad layout
-    unpacks each record's body as one opaque field of the declared length.
+    A FMT record is damaged when a format character is unknown to
+    ``pymavlink`` or its declared record length is not the header plus its
+    fields (a length below the header would even send ``pymavlink``'s reader
+    backwards, for ever). ``bad`` says what was wrong (``None`` for a good
+    layout); a bad layout unpacks each record's body as one opaque field of
+    the declared length (at least one byte, so that reading moves on).
     """
 
     def __init__(self, type: int, name: Any, flen: int, format: Any, columns: Any, oldfmt: Any = None) -> None:
         self.bad: str | None = None
         try:
             super().__init__(type, name, flen, format, columns, oldfmt=oldfmt)
+            fields = struct.calcsize(self.msg_struct)
+            if int(flen) != 3 + fields:
+                raise ValueError(f"declared length {flen}, its fields take 3 + {fields} bytes")
         except Exception as exc:  # noqa: BLE001 - pymavlink raises bare Exception on unknown characters
             super().__init__(type, name, flen, "", "", oldfmt=None)
             self.bad = str(exc)
-            self.msg_struct = f"<{max(int(flen) - 3, 0)}s"
+            self.len = max(int(flen), 4)
+            self.msg_struct = f"<{self.len - 3}s"
             self.msg_fmts, self.msg_types, self.msg_mults = ["Z"], [bytes], [None]
             self.columns, self.colhash = ["_body"], {"_body": 0}
 

@@ -126,6 +126,7 @@ def _guess_layout(columns: Sequence[str], path: str) -> TableLayout:
 
 
 _INT64_MAX = (1 << 63) - 1
+_INT64_MAX_TEXT = str(_INT64_MAX)
 
 
 def head_problem(head: bytes, path: object = None) -> tuple[str, int] | None:
@@ -150,8 +151,9 @@ def _exact_ns(cells: pd.Series, unit: str) -> tuple[np.ndarray, np.ndarray, np.n
     sign = np.where(text.str.startswith("-"), -1, 1)
     parts = text.str.lstrip("+-").str.partition(".")
     whole_text = parts[0].str.lstrip("0")
-    # 18 digits always fit an int64; longer whole parts are checked exactly, as Python integers
-    long = (whole_text.str.len() > 18).to_numpy()
+    # whole parts beyond int64 are out of range (digit strings of equal length compare as numbers)
+    digits_n = whole_text.str.len()
+    long = ((digits_n > 19) | ((digits_n == 19) & (whole_text > _INT64_MAX_TEXT))).to_numpy()
     whole_text = whole_text.where(~long & (whole_text != ""), "0")
     whole = whole_text.astype(np.int64).to_numpy()
     frac = parts[2].str.slice(0, digits).str.ljust(digits, "0") if digits else parts[2].str.slice(0, 0)
@@ -203,7 +205,7 @@ def _column_ns(values: pd.Series, unit: str, path: str, name: str) -> tuple[np.n
         valid = np.isfinite(t)
         if unit == "ns" and pd.api.types.is_integer_dtype(dtype):
             raw = values.to_numpy()
-            in_range = raw.astype(np.float64) <= _INT64_MAX if raw.dtype.kind == "u" else np.ones(raw.shape, bool)
+            in_range = raw <= np.uint64(_INT64_MAX) if raw.dtype.kind == "u" else np.ones(raw.shape, bool)
             return np.where(in_range, raw, 0).astype(np.int64), valid, in_range
         scaled = np.where(valid, t, 0.0) * TIME_UNITS[unit]
         in_range = np.abs(scaled) < 2.0**63
