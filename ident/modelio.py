@@ -273,11 +273,11 @@ def _rotor_map_defects(model: Any) -> list[str]:
         if not _finite(getattr(model, name)):
             out.append(f"{name} has non-finite values")
     p_lo, p_hi = model.pwm_range
-    if not (_finite(model.pwm_range) and 0 <= p_lo < p_hi <= 65535):
-        out.append(f"pwm_range {list(model.pwm_range)} is not 0 <= lo < hi <= 65535")
+    if not (_finite(model.pwm_range) and 0 <= p_lo <= p_hi <= 65535):
+        out.append(f"pwm_range {list(model.pwm_range)} is not 0 <= lo <= hi <= 65535")
     v_lo, v_hi = model.vbat_range
-    if not (_finite(model.vbat_range) and 0 < v_lo < v_hi <= 100):
-        out.append(f"vbat_range {list(model.vbat_range)} is not 0 < lo < hi <= 100 V")
+    if not (_finite(model.vbat_range) and 0 < v_lo <= v_hi <= 100):
+        out.append(f"vbat_range {list(model.vbat_range)} is not 0 < lo <= hi <= 100 V")
     if not 1 <= model.n_motors <= 16:
         out.append(f"n_motors = {model.n_motors} is outside 1..16")
     if model.residual is not None:
@@ -353,7 +353,7 @@ def model_defects(model: Any) -> list[str]:
         :data:`QUADROTOR_RANGES`.
     ``rotor_map``
         finite coefficients; PWM range within 0..65535 and voltage range
-        within 0..100 V, both with ``lo < hi``; 1..16 motors; residual bounds
+        within (0, 100] V, both with ``lo <= hi``; 1..16 motors; residual bounds
         finite and >= 0; a lag with ``0 < alpha <= 1``.
     ``pwa``
         ``0 < dt <= 10`` s; at most :data:`MAX_PWA_MODES` modes; every
