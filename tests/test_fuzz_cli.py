@@ -13,15 +13,18 @@ import contextlib
 import io
 import json
 import math
+import os
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from quadid.cli import build_parser, main
 
-EXAMPLES = 40
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
+#: Examples per option; ``QUADID_FUZZ_EXAMPLES`` asks for more, drawn at random instead of the fixed sequence.
+EXAMPLES = int(os.environ.get("QUADID_FUZZ_EXAMPLES", "40"))
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize="QUADID_FUZZ_EXAMPLES" not in os.environ,
+                database=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 #: (argv before the option, option, kind, lo, hi, lo excluded): every numeric option of every subcommand.
@@ -103,6 +106,7 @@ def test_design_runs_on_what_it_accepts_and_refuses_the_rest(wn, zeta):
 
 
 @FUZZ
+@example(poles="1.27e+308+1.27e+308j,1.27e+308-1.27e+308j")      # abs() overflowed (found by the fuzzing)
 @given(poles=st.one_of(st.lists(NUMBERS, min_size=1, max_size=3).map(",".join),
                        st.tuples(st.floats(), st.floats()).map(lambda c: f"{c[0]}+{c[1]}j,{c[0]}-{c[1]}j")))
 def test_design_poles_are_checked(poles):

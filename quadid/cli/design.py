@@ -64,7 +64,7 @@ def parse_poles(args: argparse.Namespace) -> tuple[complex, complex]:
             raise OptionError(f"--poles {args.poles!r}: not two comma-separated complex numbers") from None
         if len(poles) != 2:
             raise OptionError(f"--poles {args.poles!r}: need exactly two poles, got {len(poles)}")
-        if not all(math.isfinite(p.real) and math.isfinite(p.imag) and abs(p) <= MAX_POLE for p in poles):
+        if not all(math.hypot(p.real, p.imag) <= MAX_POLE for p in poles):     # nan and inf fail too
             raise OptionError(f"--poles {args.poles!r}: poles must be finite with |p| <= {MAX_POLE:g} rad/s")
         return poles  # type: ignore[return-value]
     if args.wn is not None or args.zeta is not None:
