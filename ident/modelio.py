@@ -45,7 +45,7 @@ class SavableModel(Protocol):
 _T = TypeVar("_T")
 _REGISTRY: dict[str, tuple[type, int]] = {}
 #: Modules that define model types; imported on first look-up of an unknown type.
-_MODEL_MODULES = ("ident.vehicle.quadrotor", "ident.rotor.map", "ident.pwa.model")
+_MODEL_MODULES = ("ident.vehicle.quadrotor", "ident.vehicle.description", "ident.rotor.map", "ident.pwa.model")
 
 
 def _registered(type_name: str) -> bool:
@@ -333,11 +333,31 @@ def _pwa_defects(model: Any) -> list[str]:
     return out
 
 
+def _vehicle_defects(model: Any) -> list[str]:
+    out = []
+    ranges = {"mass": "m", "arm": "arm", "yaw_torque_coeff": "yaw_torque_coeff"}
+    for name, key in ranges.items():
+        value, (lo, hi) = getattr(model, name), QUADROTOR_RANGES[key]
+        if value is not None and not lo <= value <= hi:
+            out.append(f"{name} = {value!r} is outside [{lo:g}, {hi:g}]")
+    lo, hi = QUADROTOR_RANGES["Jx"]
+    if model.inertia is not None and not all(lo <= v <= hi for v in model.inertia):
+        out.append(f"inertia {list(model.inertia)} is outside [{lo:g}, {hi:g}] kg m^2")
+    for name in ("motor_time_constants", "motor_dead_times", "motor_gains"):
+        values = getattr(model, name)
+        if values is not None and not all(v >= 0 and _finite(v) for v in values):
+            out.append(f"{name} {list(values)} must be finite and >= 0")
+    if model.rotor_map is not None:
+        out.extend(f"rotor_map: {d}" for d in _rotor_map_defects(model.rotor_map))
+    return out
+
+
 #: Model type -> the function listing its defects.
 _CHECKS: dict[str, Callable[[Any], list[str]]] = {
     "quadrotor": _quadrotor_defects,
     "rotor_map": _rotor_map_defects,
     "pwa": _pwa_defects,
+    "vehicle": _vehicle_defects,
 }
 
 
@@ -359,6 +379,10 @@ def model_defects(model: Any) -> list[str]:
         ``0 < dt <= 10`` s; at most :data:`MAX_PWA_MODES` modes; every
         residual bound >= 0; the regions partition the domain box: no empty
         region, no overlap, no gap (:func:`ident.pwa.partition.partition_defects`).
+    ``vehicle``
+        mass, arm, yaw coefficient and inertias (those given) within
+        :data:`QUADROTOR_RANGES`; motor lags, dead times and gains finite and
+        >= 0; its rotor map as a ``rotor_map``.
 
     A registered type without a check of its own passes.
     """

@@ -286,11 +286,12 @@ def test_file_content_and_names_never_break_the_line(tmp_path: Path, capsys) -> 
 
 def test_run_on_a_one_record_log_is_a_one_line_error(tmp_path: Path) -> None:
     path = tmp_path / "one.csv"
-    path.write_text("Timestamp,gyro.x,acc.z,motor.m1,motor.m2,motor.m3,motor.m4,pm.vbat\n1000,0,1,0,0,0,0,4\n")
+    path.write_text("Timestamp,gyro.x,gyro.y,gyro.z,acc.x,acc.y,acc.z,motor.m1,motor.m2,motor.m3,motor.m4,pm.vbat\n"
+                    "1000,0,0,0,0,0,1,30000,30000,30000,30000,4\n")
     res = subprocess.run([sys.executable, "-m", "quadid.cli", "run", str(path), "--out", str(tmp_path / "r")],
                          capture_output=True, text=True, cwd=REPO, env={**os.environ, "MPLBACKEND": "Agg"})
     assert res.returncode == 1 and len(res.stderr.splitlines()) == 1, res.stderr
-    assert "no log supports an in-flight rotor fit" in res.stderr and "one.csv" in res.stderr
+    assert "no log supports a vehicle identification" in res.stderr and "one.csv" in res.stderr
 
 
 def test_nonfinite_intervals_are_refused(capsys, repo_root: Path) -> None:

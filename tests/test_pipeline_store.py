@@ -103,9 +103,10 @@ def test_commands_survive_spaces_and_shell_syntax(tmp_path: Path) -> None:
     env = {"PATH": f"{bin_dir}:/usr/bin:/bin", "LOG": str(log), "HOME": "/nowhere"}
     subprocess.run(["bash", str(script)], check=True, env=env, cwd=tmp_path)
     calls = [c.strip("\n").split("\n") for c in log.read_text().split("---\n") if c.strip()]
-    assert len(calls) == 2
+    assert len(calls) == 3
     assert all(c[0] == str(run) for c in calls)                    # run from the run folder itself
-    assert calls[0][1:6] == ["verify", "conformance/pwa-refined.json", "--controller", str(nominal), "--actuator"]
-    assert calls[1][4] == "vehicle/quadrotor-identified.json" and "--lag-aware" in calls[1]
-    assert "p=0.5:0.7,q=-0.8:-0.6" in calls[0]
+    assert calls[0][1:5] == ["verify", "vehicle/quadrotor-identified.json", "--rate-controller", "firmware-pid"]
+    assert calls[1][1:6] == ["verify", "conformance/pwa-refined.json", "--controller", str(nominal), "--actuator"]
+    assert calls[2][4] == "vehicle/quadrotor-identified.json" and "--lag-aware" in calls[2]
+    assert all("p=0.5:0.7,q=-0.8:-0.6" in c for c in calls)
     assert not any(tmp_path.rglob("INJECTED*"))

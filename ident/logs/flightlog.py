@@ -24,7 +24,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ident.errors import IdentError, LogFormatError, StrictModeError, one_line
+from ident.errors import FitError, IdentError, LogFormatError, StrictModeError, one_line
 from ident.logs.schema import CANONICAL_UNITS, SignalSpec
 from ident.modelio import read_json
 
@@ -370,9 +370,17 @@ class FlightLog:
         pandas.DataFrame
             Index ``t_ns`` (int64 ns on the log's clock) over the time span
             that all chosen streams cover, one float column per signal.
+
+        Raises
+        ------
+        FitError
+            If ``rate_hz`` is not a positive finite number.
+        IdentError
+            If a column is missing or the chosen streams do not overlap in time.
         """
-        if rate_hz <= 0:
-            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        if not (rate_hz > 0 and np.isfinite(rate_hz)):    # e.g. the rate of a stream with one record
+            raise FitError(f"{self.meta.source}: cannot put the log on a clock of {rate_hz} Hz (a rate needs "
+                           "streams of two records or more)")
         picks: list[tuple[str, Stream, str]] = []
         if columns is not None:
             picks = [(name, self.find(name), name) for name in columns]

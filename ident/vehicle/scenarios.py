@@ -10,8 +10,12 @@ linear frequency sweeps to the rate references of all three axes at once
 inputs stay weakly correlated); ``"multisine"`` adds sums of sines with seeded
 random phases on disjoint frequency sets per axis; ``"figure8"`` follows a
 lemniscate ``p_n = A sin(w t)``, ``p_e = A/2 sin(2 w t)`` with velocity and
-acceleration feed-forward. Excitations start after ``SETTLE_S`` of hover and
-fade in and out over 0.5 s.
+acceleration feed-forward; ``"figure8-multisine"`` adds small rate multisines
+to it (the in-band excitation that real flights have and an ideal figure
+eight lacks); ``"yaw-spin"`` holds the position while the yaw set point turns
+at a constant rate (-135 deg/s by default, as the real jana05 flight),
+ramped in and out over 1 s. Excitations start after ``SETTLE_S`` of hover
+and fade in and out over 0.5 s.
 """
 
 from __future__ import annotations
@@ -35,7 +39,13 @@ SCENARIOS: dict[str, float] = {
     "chirp": 30.0,
     "multisine": 20.0,
     "figure8": 20.0,
+    "figure8-multisine": 20.0,
+    "yaw-spin": 20.0,
 }
+#: Yaw rate of ``"yaw-spin"`` [rad/s] (the real jana05 flight turns at about -135 deg/s, FRD).
+YAW_SPIN_RATE = float(np.radians(-135.0))
+#: Rate excitation amplitude of ``"figure8-multisine"`` [rad/s] (as ``"multisine"``'s, one tenth of its default).
+FIGURE8_EXCITATION = 0.15
 
 
 @dataclass(frozen=True)
@@ -74,11 +84,26 @@ def _chirp(t: float, t0: float, t1: float, f0: float, f1: float) -> float:
     return float(np.sin(2.0 * np.pi * (f0 * tau + 0.5 * k * tau * tau)))
 
 
+def _ramped_integral(t: float, start: float, end: float, ramp: float) -> float:
+    """Integral up to ``t`` of the trapezoid 0 -> 1 (linear ramps of ``ramp`` s) -> 0 over ``[start, end]``."""
+    total = end - start - ramp
+    if t <= start:
+        return 0.0
+    if t >= end:
+        return total
+    if t < start + ramp:
+        return (t - start) ** 2 / (2.0 * ramp)
+    if t > end - ramp:
+        return total - (end - t) ** 2 / (2.0 * ramp)
+    return ramp / 2.0 + (t - start - ramp)
+
+
 def make_scenario(
     name: str,
     duration: float | None = None,
     seed: int = 0,
     amplitude: float | None = None,
+    period: float | None = None,
 ) -> Scenario:
     """Build a scenario.
 
@@ -94,20 +119,35 @@ def make_scenario(
         Excitation size: rate amplitude on roll/pitch [rad/s] for
         ``"rate-steps"``, ``"chirp"``, ``"multisine"`` (yaw gets half),
         angle [rad] for ``"attitude-steps"``, lemniscate size [m] for
-        ``"figure8"``.
+        ``"figure8"``, yaw rate [rad/s] for ``"yaw-spin"``.
+    period
+        Period of the lemniscate [s] (``"figure8"``, ``"figure8-multisine"``; default 8).
 
     Raises
     ------
     ValueError
-        For an unknown name or a non-positive duration.
+        For an unknown name, a non-positive duration or period, or a period
+        given to a scenario without one.
     """
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
     T = float(SCENARIOS[name] if duration is None else duration)
     if not T > 0:
         raise ValueError(f"scenario duration must be positive, got {duration}")
+    if period is not None and (not name.startswith("figure8") or not period > 0):
+        raise ValueError(f"a period > 0 is for the figure-eight scenarios, got {period} for {name!r}")
     home = (0.0, 0.0, HOVER_HEIGHT)
     end = T - 0.5
+
+    if name == "yaw-spin":
+        rate = YAW_SPIN_RATE if amplitude is None else float(amplitude)
+        stop = max(end, SETTLE_S + 2.0)
+
+        def yaw_spin(t: float) -> Setpoint:
+            psi = rate * _ramped_integral(t, SETTLE_S, stop, 1.0)
+            return Setpoint("position", angles=(0.0, 0.0, float(psi)), position=home)
+
+        return Scenario(name, T, yaw_spin, f"yaw set point turning at {np.degrees(rate):.0f} deg/s, position hold")
 
     if name == "hover":
         sp = Setpoint("position", position=home)
@@ -168,27 +208,21 @@ def make_scenario(
 
     if name == "multisine":
         A = 1.5 if amplitude is None else float(amplitude)
-        rng = np.random.default_rng(seed)
-        base = 0.25
-        freqs = [base * np.arange(2 + k, 33, 3) for k in range(3)]  # disjoint sets, 0.5..8 Hz
-        phases = [rng.uniform(0, 2 * np.pi, f.size) for f in freqs]
-        scale = [A / np.sqrt(f.size / 2.0) for f in freqs]
+        rates_of = _multisine(A, seed)
 
         def multisine(t: float) -> Setpoint:
             w = _window(t, SETTLE_S, end)
             if w == 0.0:
                 return Setpoint("position", position=home)
-            rates = tuple(
-                (0.5 if k == 2 else 1.0) * scale[k] * w * float(np.sum(np.sin(2 * np.pi * freqs[k] * t + phases[k])))
-                for k in range(3)
-            )
-            return Setpoint("position", rates=rates, position=home)
+            return Setpoint("position", rates=rates_of(t, w), position=home)
 
         return Scenario(name, T, multisine, f"rate multisines rms {A / np.sqrt(2):.2f} rad/s on disjoint 0.25 Hz grids up to 8 Hz, position hold")
 
-    # figure8
+    # figure8 and figure8-multisine
     A = 1.0 if amplitude is None else float(amplitude)
-    w8 = 2.0 * np.pi / 8.0
+    P = 8.0 if period is None else float(period)
+    w8 = 2.0 * np.pi / P
+    excite = _multisine(FIGURE8_EXCITATION, seed) if name == "figure8-multisine" else None
 
     def lemniscate(t: float) -> np.ndarray:
         s = _window(t, SETTLE_S, end, ramp=2.0)
@@ -199,11 +233,37 @@ def make_scenario(
         h = 1e-3  # feed-forward by central differences, so the fade-in ramps are included
         p0, pm, pp = lemniscate(t), lemniscate(t - h), lemniscate(t + h)
         vel, acc = (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / (h * h)
+        w = 0.0 if excite is None else _window(t, SETTLE_S, end)
         return Setpoint(
             "position",
             position=(p0[0], p0[1], HOVER_HEIGHT),
             velocity=(vel[0], vel[1], 0.0),
             acceleration=(acc[0], acc[1], 0.0),
+            **({"rates": excite(t, w)} if w else {}),
         )
 
-    return Scenario(name, T, figure8, f"figure eight {A} m x {A / 2} m, period 8 s, at 1 m")
+    text = f"figure eight {A} m x {A / 2} m, period {P:g} s, at 1 m"
+    if excite is not None:
+        text += f", with rate multisines rms {FIGURE8_EXCITATION / np.sqrt(2):.2f} rad/s up to 8 Hz"
+    return Scenario(name, T, figure8, text)
+
+
+def _multisine(amplitude: float, seed: int) -> Callable[[float, float], tuple[float, float, float]]:
+    """Sums of sines with seeded random phases on disjoint 0.25 Hz grids (0.5..8 Hz) per axis; yaw at half.
+
+    The returned ``rates(t, w)`` are the three rate references at time ``t``
+    faded by the window value ``w``.
+    """
+    rng = np.random.default_rng(seed)
+    base = 0.25
+    freqs = [base * np.arange(2 + k, 33, 3) for k in range(3)]  # disjoint sets, 0.5..8 Hz
+    phases = [rng.uniform(0, 2 * np.pi, f.size) for f in freqs]
+    scale = [amplitude / np.sqrt(f.size / 2.0) for f in freqs]
+
+    def rates(t: float, w: float) -> tuple[float, float, float]:
+        return tuple(  # type: ignore[return-value]
+            (0.5 if k == 2 else 1.0) * scale[k] * w * float(np.sum(np.sin(2 * np.pi * freqs[k] * t + phases[k])))
+            for k in range(3)
+        )
+
+    return rates

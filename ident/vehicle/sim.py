@@ -10,20 +10,36 @@ What is simulated
   torque coefficient, lag and rpm constant (:func:`ident.rotor.motors.varied_motors`);
   thrust from PWM and the *present* battery voltage, first-order lag, PWM held
   (zero-order) over a controller period and saturated to 0..65535.
+* Outside moments and ground effect (:class:`Disturbances`, off by default):
+  a velocity-proportional aerodynamic moment, a constant moment offset, the
+  rotors' ground effect; each motor's dead time (``MotorParams.dead_time``)
+  delays its commands by whole controller periods.
 * Battery: :class:`ident.rotor.battery.BatteryParams`, voltage sagging with the
   rotor current and draining with the charge drawn.
-* Controller (the "firmware"): :class:`ident.vehicle.control.NestedController` at
-  ``controller_hz`` (500 Hz as the Crazyflie's rate loop; the paper's 100 Hz
-  is available with ``controller_hz=100``), with the rate gains of
-  :func:`ident.vehicle.control.design_rate` and the outer loops of
-  :func:`ident.vehicle.control.design_outer` computed from the *nominal* vehicle
-  (``models/crazyflie21-nominal.json`` values, nominal rotor map). Its
-  torques and thrust go to motor thrusts through the nominal mixer geometry
-  (:func:`ident.vehicle.quadrotor.allocation_matrix`; if a motor would exceed its
-  maximum all are lowered together, as the firmware's thrust capping does),
-  then to PWM through the nominal rotor map's inverse at the measured vbat.
+* Controller (the "firmware"), one of :data:`CONTROLLERS`:
+
+  - ``"paper"`` (default): :class:`ident.vehicle.control.NestedController` at
+    ``controller_hz`` (500 Hz as the Crazyflie's rate loop; the paper's 100 Hz
+    is available with ``controller_hz=100``), with the rate gains of
+    :func:`ident.vehicle.control.design_rate` and the outer loops of
+    :func:`ident.vehicle.control.design_outer` computed from the *nominal* vehicle
+    (``models/crazyflie21-nominal.json`` values, nominal rotor map). Its
+    torques and thrust go to motor thrusts through the nominal mixer geometry
+    (:func:`ident.vehicle.quadrotor.allocation_matrix`; if a motor would exceed its
+    maximum all are lowered together, as the firmware's thrust capping does),
+    then to PWM through the nominal rotor map's inverse at the measured vbat.
+  - ``"firmware-pid"``: the Crazyflie firmware's cascaded PID
+    (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`: position
+    and velocity PIDs at 100 Hz, attitude and rate PIDs at 500 Hz, the legacy
+    mixer), its motor commands through the firmware's battery compensation
+    and cap (:func:`ident.vehicle.firmware_pid.motor_pwm`) at the measured
+    vbat; a flight starts trimmed (its integrators at the hover's commands).
+
   It reads the noisy, biased gyro; attitude, position and velocity come from
-  an ideal estimator (true values plus small white noise).
+  an estimator: true values plus errors, white and fresh every tick for the
+  paper's controller, smooth (Gauss-Markov) and refreshed every other tick for
+  the firmware's, whose set points change at the commander's 100 Hz
+  (:class:`FlightTiming`).
 * Sensors, logged at every controller tick (500 Hz ``fixedFrequency``) in
   firmware units and frames (body FLU, world x north / y west / z up):
   ``gyro.*`` deg/s, ``acc.*`` g (specific force), ``stabilizer.roll/pitch/yaw``
@@ -56,8 +72,12 @@ and ``NAME.truth.parquet``.
   FRD) and the firmware mixer text;
 * ``sensors``: noise standard deviations and the biases drawn, both in
   firmware units and frames (``gyro_bias_dps`` is FLU, as logged);
-* ``controller``: the nominal parameters and motor it uses, rate gains
-  ``K_I``, ``K_f``, poles ``[re, im]``, outer gains;
+* ``controller``: ``name`` (``"paper"`` or ``"firmware-pid"``), ``law``,
+  ``rate_hz``, ``timing`` (:class:`FlightTiming`) and, for ``"paper"``, the
+  nominal parameters and motor it uses, rate gains ``K_I``, ``K_f``, poles
+  ``[re, im]``, outer gains; for ``"firmware-pid"``, ``gains``
+  (:meth:`ident.vehicle.firmware_cascade.FirmwarePidGains.to_dict`) and
+  ``motor_model`` (the firmware's map and limits its compensation uses);
 * ``columns``: unit and meaning of every column of the table.
 
 ``NAME.truth.parquet`` has one row per logged instant (the controller tick; the
@@ -66,11 +86,13 @@ canonical frames (FRD body, NED): ``t`` [s], ``pos_n, pos_e, pos_d``,
 ``vel_n, vel_e, vel_d``, ``u, v, w`` (body velocity), ``roll, pitch, yaw``,
 ``quat_w, quat_x, quat_y, quat_z``, ``gyro_x, gyro_y, gyro_z`` (true p, q, r),
 ``acc_x, acc_y, acc_z`` (true specific force), ``thrust_1..4`` [N],
-``omega_1..4`` [rad/s], ``pwm_1..4`` (the commands in force from this tick),
-``F``, ``tau_phi, tau_theta, tau_psi`` (the true wrench of the rotors),
+``omega_1..4`` [rad/s], ``pwm_1..4`` (the commands issued at this tick, applied after each motor's
+dead time),
+``F``, ``tau_phi, tau_theta, tau_psi`` (the true wrench: rotors and outside moments),
 ``vbat`` [V], ``current`` [A], ``soc``, ``ref_p, ref_q, ref_r`` (the rate
-loop's references) and ``cmd_F, cmd_tau_phi, cmd_tau_theta, cmd_tau_psi``
-(what the controller asked for).
+loop's references; the firmware's ``rateDesired`` in FRD) and ``cmd_F,
+cmd_tau_phi, cmd_tau_theta, cmd_tau_psi`` (what the controller asked for; for
+the firmware, its four motor commands as thrusts through the nominal mixer).
 """
 
 from __future__ import annotations
@@ -85,7 +107,9 @@ import numpy as np
 import pandas as pd
 
 from ident.rotor.battery import BatteryParams
-from ident.vehicle.control import NestedController, OuterGains, RateGains, design_outer, design_rate
+from ident.vehicle.control import NestedController, RateGains, Setpoint, design_outer, design_rate
+from ident.vehicle.firmware_cascade import FirmwarePidController, FirmwarePidGains
+from ident.vehicle.firmware_pid import MotorModel, motor_pwm
 from ident.errors import IdentError
 from ident.modelio import read_json
 from ident.rotor.motors import PWM_MAX, MotorParams, varied_motors
@@ -172,6 +196,104 @@ class SensorNoise:
 
 
 @dataclass(frozen=True)
+class Disturbances:
+    """What real flights add to the ideal rigid body: outside moments and ground effect (all off by default).
+
+    Real closed-loop flights carry slow outside moments that the controller
+    answers with differential thrust that accelerates nothing; without them a
+    simulator cannot reproduce the closed-loop bias of an all-frequency
+    inertia fit (:mod:`ident.vehicle.inertia`).
+
+    Attributes
+    ----------
+    aero_moment_coeff
+        Velocity-proportional aerodynamic moment (rotor flapping in forward
+        flight) [N m per m/s]: ``tau_phi = -k v``, ``tau_theta = k u`` with the
+        body velocities ``u, v``. On a figure eight at about 0.5 m/s,
+        ``k = 3e-4`` gives moments of about 1.5e-4 N m rms, the size seen on
+        the real jana logs.
+    moment_offset
+        Constant moment (centre of mass off the rotors' centre) [N m], body FRD.
+    rotor_radius
+        Radius of the rotors for the ground effect [m]; 0 turns it off. Each
+        rotor's thrust is multiplied by Cheeseman and Bennett's
+        ``1 / (1 - (R / 4h)^2)`` at height ``h`` above the ground (``h = 0`` is
+        the floor; capped at 1.5), which matters below about two rotor diameters.
+    """
+
+    aero_moment_coeff: float = 0.0
+    moment_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotor_radius: float = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Whether any disturbance is on."""
+        return bool(self.aero_moment_coeff or any(self.moment_offset) or self.rotor_radius)
+
+    def ground_factor(self, height: float) -> float:
+        """Thrust multiplier of the ground effect at ``height`` [m] above the floor."""
+        if not self.rotor_radius:
+            return 1.0
+        ratio = self.rotor_radius / (4.0 * max(height, 1e-3))
+        return 1.5 if ratio**2 >= 1.0 / 3.0 else 1.0 / (1.0 - ratio**2)
+
+    def moment(self, uvw: np.ndarray) -> np.ndarray:
+        """Outside moment [N m] at body velocities ``uvw`` [m/s]."""
+        k = self.aero_moment_coeff
+        return np.array([-k * uvw[1], k * uvw[0], 0.0]) + np.asarray(self.moment_offset, dtype=float)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON representation."""
+        return {"aero_moment_coeff": self.aero_moment_coeff, "moment_offset": list(self.moment_offset),
+                "rotor_radius": self.rotor_radius}
+
+
+#: The controllers :func:`simulate_flight` flies.
+CONTROLLERS = ("paper", "firmware-pid")
+
+
+@dataclass(frozen=True)
+class FlightTiming:
+    """When the controller sees a new state estimate and a new set point.
+
+    Attributes
+    ----------
+    estimate_every
+        Controller ticks between refreshes of the attitude, position and
+        velocity estimates (held in between). On the jana logs the logged
+        ``stateEstimate`` changes on 51-52 % of the 500 Hz ticks: every other one.
+    estimate_correlation_s
+        Correlation time of the estimation errors [s]: 0 draws them white at
+        every tick (levels :class:`SensorNoise`'s ``attitude_std_deg``,
+        ``position_std``, ``velocity_std``); otherwise they are a first-order
+        Gauss-Markov process with those stationary levels, as a Kalman filter's
+        errors are. On the jana logs the attitude estimate's changes differ
+        from the gyro's integral by 0.005-0.03 deg rms per refresh, where
+        white errors of 0.05 deg would give 0.07 deg; 0.1 s with 0.05 deg gives
+        0.014 deg.
+    setpoint_hz
+        Rate of the commander's set points [Hz] (held in between), or ``None``
+        (a new one every tick). The firmware's high-level commander runs at
+        ``RATE_HL_COMMANDER`` = 100 Hz (``stabilizer_types.h``).
+    """
+
+    estimate_every: int = 1
+    estimate_correlation_s: float = 0.0
+    setpoint_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        if (self.estimate_every < 1 or not self.estimate_correlation_s >= 0
+                or self.setpoint_hz is not None and not self.setpoint_hz > 0):
+            raise ValueError(f"estimate_every must be >= 1, estimate_correlation_s >= 0 and setpoint_hz > 0, got {self}")
+
+
+#: The paper controller's timing: a fresh estimate and set point every tick.
+PAPER_TIMING = FlightTiming()
+#: The firmware's: smooth estimates refreshed every other tick (as the jana logs show), set points at 100 Hz.
+FIRMWARE_TIMING = FlightTiming(estimate_every=2, estimate_correlation_s=0.1, setpoint_hz=100.0)
+
+
+@dataclass(frozen=True)
 class Vehicle:
     """The true vehicle the simulator flies.
 
@@ -187,6 +309,8 @@ class Vehicle:
         Sensor levels.
     initial_soc
         State of charge at ``t = 0``.
+    disturbances
+        Outside moments and ground effect (none by default).
     """
 
     params: QuadrotorParams
@@ -194,6 +318,7 @@ class Vehicle:
     battery: BatteryParams = BatteryParams()
     noise: SensorNoise = SensorNoise()
     initial_soc: float = 0.9
+    disturbances: Disturbances = Disturbances()
 
     def allocation(self) -> np.ndarray:
         """True allocation matrix, with each motor's own torque coefficient."""
@@ -209,7 +334,19 @@ class Vehicle:
             "battery": self.battery.to_dict(),
             "noise": asdict(self.noise),
             "initial_soc": self.initial_soc,
+            "disturbances": self.disturbances.to_dict(),
         }
+
+
+#: The rotors of the brushed jana Crazyflie (``../shared/data/flights/usd/jana*``): rotor speed follows PWM
+#: with a first-order lag of about 70-85 ms and 4 ms of dead time (:mod:`ident.rotor.speed` on those logs).
+JANA_MOTOR = MotorParams(time_constant=0.075, dead_time=0.004)
+#: The jana vehicle's stated take-off mass [kg] (34.7 g with the RPM and uSD decks).
+JANA_MASS = 0.0347
+#: Outside moments of the jana flights: the velocity-proportional moment that makes the firmware-flown figure
+#: eight of ``benchmarks.sim_vs_real`` need as much differential PWM as the real jana02 (1580 vs 1760 counts rms;
+#: 0 gives 510). One number fitted on one statistic of one flight; the benchmark's other rows test it.
+JANA_DISTURBANCES = Disturbances(aero_moment_coeff=7e-4)
 
 
 def crazyflie21(
@@ -218,6 +355,7 @@ def crazyflie21(
     config: str = "X",
     variation: bool = True,
     initial_soc: float = 0.9,
+    motor: MotorParams = MotorParams(),
 ) -> Vehicle:
     """A Crazyflie 2.1 with per-motor variation drawn from ``seed``.
 
@@ -233,9 +371,11 @@ def crazyflie21(
         Draw the motors around the nominal one (``False``: four nominal motors).
     initial_soc
         Initial battery state of charge.
+    motor
+        The nominal rotor the four are drawn around (e.g. :data:`JANA_MOTOR`).
     """
     params = replace(CF21_NOMINAL, name=f"crazyflie21-sim-{seed}", m=float(mass), config=config, sources={})
-    motors = varied_motors(np.random.default_rng([seed, 7])) if variation else (MotorParams(),) * 4
+    motors = varied_motors(np.random.default_rng([seed, 7]), motor) if variation else (motor,) * 4
     return Vehicle(params=params, motors=motors, initial_soc=initial_soc)  # type: ignore[arg-type]
 
 
@@ -307,11 +447,20 @@ class _Plant:
         current = float(b.current(y[13:17]))
         return float(b.voltage(y[17], current)), current
 
+    def wrench(self, y: np.ndarray) -> np.ndarray:
+        """``(F, tau_phi, tau_theta, tau_psi)`` on the body: rotors (in ground effect) and outside moments."""
+        d = self.v.disturbances
+        if not d.active:
+            return self.M @ y[13:17]
+        w = self.M @ (y[13:17] * d.ground_factor(float(y[2])))
+        w[1:] += d.moment(y[3:6])
+        return w
+
     def __call__(self, y: np.ndarray) -> np.ndarray:
         vbat, current = self.electrics(y)
         F = y[13:17]
         out = np.empty(18)
-        out[:13] = quaternion_dynamics(y[:13], self.M @ F, self.v.params)
+        out[:13] = quaternion_dynamics(y[:13], self.wrench(y), self.v.params)
         out[13:17] = (self.steady(vbat) - F) / self.lag
         out[17] = self.v.battery.soc_rate(current)
         return out
@@ -327,8 +476,13 @@ def simulate_flight(
     substeps: int = 2,
     nominal: QuadrotorParams = CF21_NOMINAL,
     nominal_motor: MotorParams = MotorParams(),
+    rate_gains: RateGains | None = None,
+    controller: str = "paper",
+    firmware_gains: FirmwarePidGains | None = None,
+    timing: FlightTiming | None = None,
+    initial_rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> FlightResult:
-    """Fly a scenario with the nested controller and record sensors and truth.
+    """Fly a scenario with one of :data:`CONTROLLERS` and record sensors and truth.
 
     Parameters
     ----------
@@ -347,6 +501,26 @@ def simulate_flight(
         RK4 steps per controller period.
     nominal, nominal_motor
         What the controller believes the vehicle and each rotor to be.
+    rate_gains
+        The rate loop's gains (default :func:`ident.vehicle.control.design_rate`
+        on the nominal inertias, which ignores the motor lag; with the brushed
+        motors' 80 ms a lag-aware design,
+        :func:`ident.vehicle.control.design_rate_lagged`, keeps the loop damped).
+        ``controller="paper"`` only.
+    controller
+        ``"paper"``: :class:`ident.vehicle.control.NestedController` (torque
+        commands through the nominal mixer and rotor map); ``"firmware-pid"``:
+        the firmware's cascaded PID (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`,
+        its motor commands through the firmware's battery compensation and
+        cap, :func:`ident.vehicle.firmware_pid.motor_pwm`, at the measured vbat).
+    firmware_gains
+        The cascade's gains (default the CF2 defaults); ``"firmware-pid"`` only.
+    timing
+        When the controller sees new estimates and set points (default
+        :data:`PAPER_TIMING` or :data:`FIRMWARE_TIMING`).
+    initial_rates
+        Body rates ``(p, q, r)`` at ``t = 0`` [rad/s] (a disturbed start;
+        default at rest).
 
     Returns
     -------
@@ -366,11 +540,11 @@ def simulate_flight(
     gyro_bias = np.radians(noise.gyro_bias_std_dps) * rng.standard_normal(3)  # FRD rad/s
     acc_bias = noise.acc_bias_std_g * G0 * rng.standard_normal(3)  # FRD m/s^2
 
-    rate = design_rate(nominal.J)
-    outer = design_outer(rate.poles)
-    ctrl = NestedController(rate, outer, mass=nominal.m, g=nominal.g)
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
+    if controller == "paper" and firmware_gains is not None or controller != "paper" and rate_gains is not None:
+        raise ValueError("rate_gains go with the paper controller, firmware_gains with firmware-pid")
     M_nom = allocation_matrix(replace(nominal, config=veh.params.config))
-    M_nom_inv = np.linalg.inv(M_nom)
     plant = _Plant(veh)
 
     dt = 1.0 / controller_hz
@@ -383,10 +557,22 @@ def simulate_flight(
     # start in trimmed hover: rotor thrusts that balance weight and torques
     hover = np.linalg.lstsq(plant.M, np.array([veh.params.m * veh.params.g, 0, 0, 0]), rcond=None)[0]
     y[13:17] = hover
-    ctrl.vz_int = 0.0
+    y[10:13] = initial_rates
+    if controller == "paper":
+        fly: _PaperFirmware | _PidFirmware = _PaperFirmware(
+            design_rate(nominal.J) if rate_gains is None else rate_gains, nominal, nominal_motor, M_nom)
+    else:
+        fly = _PidFirmware(firmware_gains or FirmwarePidGains(), M_nom, veh, hover, plant.electrics(y)[0])
+        if abs(fly.gains.rate.rate_hz - controller_hz) > 1e-9:
+            raise ValueError(f"the firmware's rate loop runs at {fly.gains.rate.rate_hz} Hz, not {controller_hz}")
+    timing = timing or (PAPER_TIMING if controller == "paper" else FIRMWARE_TIMING)
+    decay = float(np.exp(-1.0 / (controller_hz * timing.estimate_correlation_s))) if timing.estimate_correlation_s else 0.0
 
     rec = np.empty((n, len(TRUTH_COLUMNS)))
     logged = np.empty((n, 25))
+    # commands wait out each motor's dead time (whole controller periods) before the lag acts on them
+    dead_ticks = np.array([int(round(m.dead_time * controller_hz)) for m in veh.motors])
+    pending = np.zeros((int(dead_ticks.max()) + 1, 4))
     for k in range(n):
         t = k * dt
         vbat_true, current = plant.electrics(y)
@@ -396,28 +582,30 @@ def simulate_flight(
         vel_ned = R @ y[3:6]
         omega = y[10:13]
         F = y[13:17]
-        wrench = plant.M @ F
+        wrench = plant.wrench(y)
         # sensors (FRD, SI)
         gyro = omega + gyro_bias + np.radians(noise.gyro_std_dps) * rng.standard_normal(3)
         f_true = np.array([0.0, 0.0, -wrench[0] / veh.params.m])
         acc = f_true + acc_bias + noise.acc_std_g * G0 * rng.standard_normal(3)
-        eul_est = euler + np.radians(noise.attitude_std_deg) * rng.standard_normal(3)
-        pos_est = np.array([y[0], y[1], y[2]]) + noise.position_std * rng.standard_normal(3)
-        vel_est = np.array([vel_ned[0], vel_ned[1], -vel_ned[2]]) + noise.velocity_std * rng.standard_normal(3)
+        draws = np.concatenate([np.radians(noise.attitude_std_deg) * rng.standard_normal(3),
+                                noise.position_std * rng.standard_normal(3), noise.velocity_std * rng.standard_normal(3)])
+        est_err = draws if k == 0 or not timing.estimate_correlation_s else est_err * decay + np.sqrt(1.0 - decay**2) * draws
+        if k % timing.estimate_every == 0:
+            eul_est = euler + est_err[:3]
+            pos_est = np.array([y[0], y[1], y[2]]) + est_err[3:6]
+            vel_est = np.array([vel_ned[0], vel_ned[1], -vel_ned[2]]) + est_err[6:]
         vbat_meas = vbat_true + noise.vbat_std * rng.standard_normal()
         rpm_true = np.array([m.rpm(Fi) for m, Fi in zip(veh.motors, F)])
         rpm_meas = np.clip(rpm_true + noise.rpm_std * rng.standard_normal(4), 0, 65535)
         # firmware
-        sp = sc.setpoint(t)
-        cmd_F, cmd_tau = ctrl.update(sp, gyro, eul_est, pos_est, vel_est, dt)
-        omega_ref = ctrl.last_omega_ref
-        f_cmd = M_nom_inv @ np.concatenate([[cmd_F], cmd_tau])
-        f_max = float(nominal_motor.steady_thrust(PWM_MAX, vbat_meas))
-        if f_cmd.max() > f_max:
-            f_cmd = f_cmd - (f_cmd.max() - f_max)
-        f_cmd = np.clip(f_cmd, 0.0, None)
-        pwm = np.rint(nominal_motor.pwm_for_thrust(f_cmd, vbat_meas))
-        plant.pwm = pwm
+        sp = sc.setpoint(t if timing.setpoint_hz is None else np.floor(t * timing.setpoint_hz + 1e-9) / timing.setpoint_hz)
+        pwm, cmd_F, cmd_tau, omega_ref = fly.step(sp, gyro, eul_est, pos_est, vel_est, vbat_meas, dt)
+        if dead_ticks.any():
+            pending = np.roll(pending, 1, axis=0)
+            pending[0] = pwm
+            plant.pwm = pending[dead_ticks, np.arange(4)]
+        else:
+            plant.pwm = pwm
         rec[k] = np.concatenate(
             [
                 [t], [y[0], y[1], -y[2]], vel_ned, y[3:6], euler, quat, omega, f_true,
@@ -456,9 +644,9 @@ def simulate_flight(
         "gyro_bias_rads_frd": gyro_bias.tolist(),
         "acc_bias_ms2_frd": acc_bias.tolist(),
     }
-    controller = _controller_document(rate, outer, nominal, nominal_motor, controller_hz)
     return FlightResult(
-        scenario=sc, seed=seed, vehicle=veh, truth=truth, log=log, sensors=sensors, controller=controller,
+        scenario=sc, seed=seed, vehicle=veh, truth=truth, log=log, sensors=sensors,
+        controller={**fly.document(controller_hz), "timing": asdict(timing)},
         controller_hz=float(controller_hz), physics_hz=float(controller_hz * substeps), log_time_offset_us=offset_us,
     )
 
@@ -475,9 +663,10 @@ TRUTH_COLUMNS: dict[str, str] = {
     **{f"acc_{a}": "m/s^2, true specific force FRD" for a in "xyz"},
     **{f"thrust_{i}": "N, true thrust of rotor i" for i in range(1, 5)},
     **{f"omega_{i}": "rad/s, true rotor speed" for i in range(1, 5)},
-    **{f"pwm_{i}": "count, PWM command applied from this tick on" for i in range(1, 5)},
+    **{f"pwm_{i}": "count, PWM command issued at this tick (applied after the motor's dead time)" for i in range(1, 5)},
     "F": "N, total thrust (along -z body)",
-    "tau_phi": "N m, true roll torque", "tau_theta": "N m, true pitch torque", "tau_psi": "N m, true yaw torque",
+    "tau_phi": "N m, true roll torque (rotors and outside moments)", "tau_theta": "N m, true pitch torque",
+    "tau_psi": "N m, true yaw torque",
     "vbat": "V, true battery terminal voltage",
     "current": "A, battery current",
     "soc": "1, battery state of charge",
@@ -489,22 +678,72 @@ TRUTH_COLUMNS: dict[str, str] = {
 }
 
 
-def _controller_document(
-    rate: RateGains, outer: OuterGains, nominal: QuadrotorParams, motor: MotorParams, hz: float
-) -> dict[str, Any]:
-    return {
-        "law": "ident.vehicle.control.NestedController (rate loop of da Cunha 2015 eqs. 15-16 inside attitude, "
-        "vertical-speed, height and position loops)",
-        "rate_hz": hz,
-        "nominal_params": nominal.to_dict(),
-        "nominal_motor": motor.to_dict(),
-        "rate_gains": {
-            "K_I": rate.K_I.tolist(),
-            "K_f": rate.K_f.tolist(),
-            "poles": [[p.real, p.imag] for p in rate.poles],
-        },
-        "outer_gains": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(outer).items()},
-    }
+class _PaperFirmware:
+    """The paper's nested controller: torques through the nominal mixer and the nominal rotor map's inverse."""
+
+    def __init__(self, rate: RateGains, nominal: QuadrotorParams, motor: MotorParams, M_nom: np.ndarray) -> None:
+        self.rate, self.outer = rate, design_outer(rate.poles)
+        self.ctrl = NestedController(rate, self.outer, mass=nominal.m, g=nominal.g)
+        self.nominal, self.motor, self.M_inv = nominal, motor, np.linalg.inv(M_nom)
+
+    def step(self, sp: Setpoint, gyro: np.ndarray, eul: np.ndarray, pos: np.ndarray, vel: np.ndarray, vbat: float,
+             dt: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        """PWM, the thrust and torques asked for, and the rate reference of one tick."""
+        cmd_F, cmd_tau = self.ctrl.update(sp, gyro, eul, pos, vel, dt)
+        f_cmd = self.M_inv @ np.concatenate([[cmd_F], cmd_tau])
+        f_max = float(self.motor.steady_thrust(PWM_MAX, vbat))
+        if f_cmd.max() > f_max:
+            f_cmd = f_cmd - (f_cmd.max() - f_max)
+        f_cmd = np.clip(f_cmd, 0.0, None)
+        return np.rint(self.motor.pwm_for_thrust(f_cmd, vbat)), cmd_F, cmd_tau, self.ctrl.last_omega_ref
+
+    def document(self, hz: float) -> dict[str, Any]:
+        """The ``controller`` entry of the ground truth."""
+        return {
+            "name": "paper",
+            "law": "ident.vehicle.control.NestedController (rate loop of da Cunha 2015 eqs. 15-16 inside attitude, "
+            "vertical-speed, height and position loops)",
+            "rate_hz": hz,
+            "nominal_params": self.nominal.to_dict(),
+            "nominal_motor": self.motor.to_dict(),
+            "rate_gains": {
+                "K_I": self.rate.K_I.tolist(),
+                "K_f": self.rate.K_f.tolist(),
+                "poles": [[p.real, p.imag] for p in self.rate.poles],
+            },
+            "outer_gains": {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in asdict(self.outer).items()},
+        }
+
+
+class _PidFirmware:
+    """The firmware's cascaded PID, its motor commands through the battery compensation and the cap."""
+
+    def __init__(self, gains: FirmwarePidGains, M_nom: np.ndarray, vehicle: Vehicle, thrusts: np.ndarray,
+                 vbat: float) -> None:
+        self.gains, self.motors, self.M_nom = gains, MotorModel(), M_nom
+        # the commands whose compensated PWMs make the vehicle's rotors give the trimmed thrusts
+        pwm = np.array([m.pwm_for_thrust(f, vbat) for m, f in zip(vehicle.motors, thrusts)])
+        trim = self.motors.firmware_map.thrust(pwm, vbat) / self.motors.per_count
+        self.ctrl = FirmwarePidController(gains, trim)
+
+    def step(self, sp: Setpoint, gyro: np.ndarray, eul: np.ndarray, pos: np.ndarray, vel: np.ndarray, vbat: float,
+             dt: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        """PWM, the thrust and torques asked for (the motor commands as thrusts), and ``rateDesired`` (FRD, rad/s)."""
+        cmd = self.ctrl.update(sp, gyro, eul, pos, vel)
+        pwm, _, _ = motor_pwm(self.motors, cmd.motors[None], np.array([[vbat]]))
+        wrench = self.M_nom @ (cmd.motors * self.motors.per_count)
+        return pwm[0], float(wrench[0]), wrench[1:], cmd.rate_desired * [1.0, 1.0, -1.0] / _RAD2DEG
+
+    def document(self, hz: float) -> dict[str, Any]:
+        """The ``controller`` entry of the ground truth."""
+        return {
+            "name": "firmware-pid",
+            "law": "Crazyflie firmware controller_pid: position/velocity PIDs (100 Hz) -> attitude PIDs -> rate PIDs "
+            "(500 Hz), legacy mixer, battery compensation, powerDistributionCap (ident.vehicle.firmware_cascade)",
+            "rate_hz": hz,
+            "gains": self.gains.to_dict(),
+            "motor_model": self.motors.to_dict(),
+        }
 
 
 # --------------------------------------------------------------------------- writing
@@ -551,7 +790,8 @@ def truth_document(result: FlightResult, log_path: str | Path, log_format: str, 
             "firmware_mixer": FIRMWARE_MIXERS[veh.params.config],
         },
         "rotor_model": "F_i = thrust_scale * max(0, c0 + c1 v + c2 v^2 + c3 v^3), v = vbat * pwm_i / 65535; "
-        "F_i' = (F_ss - F_i) / time_constant; tau_i = torque_coeff * F_i; rpm_i = sqrt(F_i / rpm_coeff)",
+        "F_i' = (F_ss - F_i) / time_constant, F_ss from the command of dead_time earlier; tau_i = torque_coeff * F_i; "
+        "rpm_i = sqrt(F_i / rpm_coeff); in ground effect the body feels F_i times the Cheeseman-Bennett factor",
         "battery_model": "vbat = OCV(soc) - R I; I = idle_current + current_coeff * sum F_i^1.5; "
         "soc' = -I / (3600 capacity_ah)",
         "sensors": dict(result.sensors),

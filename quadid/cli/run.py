@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 
 from ident.errors import IdentError
+from ident.modelio import QUADROTOR_RANGES
 
 from .modelpath import resolve_model
-from .numbers import integer, modes, positive, seed
+from .numbers import integer, modes, positive, real, seed
 from .output import emit_json
 from .verify import MAX_PERIOD_S
 
@@ -39,6 +40,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="flight logs, or folders of them (every file of a known log format, except the "
                         f"simulator's *.truth.* files); default: the shipped samples {', '.join(SAMPLE_LOGS)}")
     p.add_argument("--thrust-stand", nargs="+", default=[], metavar="CSV", help="thrust-stand tables")
+    p.add_argument("--vehicle", metavar="V.json",
+                   help="vehicle description (models/vehicle-*.json, or a run's vehicle/vehicle.json): mass, frame, "
+                        "motor order and spins, rotor diameter, rotor map, known J [the nominal model's frame, "
+                        "no mass]")
+    p.add_argument("--mass", type=real(*QUADROTOR_RANGES["m"], unit="kg"), metavar="KG",
+                   help="take-off mass [kg] of the logged vehicle (over the description's); without one the "
+                        "nominal mass is used and the run says so, since absolute inertias scale with it")
     p.add_argument("--nominal", default=None, help=f"nominal model of the logged vehicle [{NOMINAL}]")
     p.add_argument("--paper", default=None, help=f"the reference paper's model, verified alongside [{PAPER}]")
     p.add_argument("--validate", nargs="+", default=[], metavar="LOG", help="held-back validation logs")
@@ -53,6 +61,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--period", type=positive(MAX_PERIOD_S, "s"), default=1.0,
                    help=f"monitor period T, a multiple of 0.01 s up to {MAX_PERIOD_S:g} s [1]")
     p.add_argument("--seed", type=seed, default=0, help="random seed of the PWA fit [0]")
+    p.add_argument("--thorough", action="store_true",
+                   help="rate model: up to 3 modes and a larger refinement budget (slower) [up to 2 modes]")
     p.add_argument("--json", action="store_true", help="print the run document (run.json) on stdout")
     p.set_defaults(func=run)
 
@@ -94,18 +104,22 @@ def _expand(paths: tuple[str, ...]) -> tuple[str, ...]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the pipeline; exit 0 when it completes (whatever the verdicts), 1 on an error."""
+    from quadid.pipeline.rates import THOROUGH
     from quadid.pipeline.run import DEFAULT_X0, RunOptions, run_pipeline
 
     logs = _expand(tuple(args.logs)) if args.logs else SAMPLE_LOGS
-    missing = [p for p in logs + tuple(args.validate) + tuple(args.thrust_stand) if not Path(p).is_file()]
+    vehicle = args.vehicle
+    given = logs + tuple(args.validate) + tuple(args.thrust_stand) + ((vehicle,) if vehicle else ())
+    missing = [p for p in given if not Path(p).is_file()]
     if missing:
         hint = " (the sample logs are found relative to the repository root)" if not args.logs else ""
         raise IdentError(f"no such file: {', '.join(missing)}{hint}")
     opts = RunOptions(
-        logs=logs, out=_out_dir(args), thrust_stand=tuple(args.thrust_stand),
+        logs=logs, out=_out_dir(args), thrust_stand=tuple(args.thrust_stand), vehicle=vehicle, mass=args.mass,
         nominal=str(resolve_model(args.nominal, NOMINAL)), paper=str(resolve_model(args.paper, PAPER)),
         validate=tuple(args.validate), resume=args.resume, modes=args.modes,
         x0=args.x0 or DEFAULT_X0, period=args.period, seed=args.seed,
+        **({"rate_options": THOROUGH} if args.thorough else {}),
         **({"workers": args.workers} if args.workers else {}),
     )
     quiet = args.json or not sys.stderr.isatty()

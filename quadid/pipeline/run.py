@@ -3,14 +3,19 @@
 Steps (each a folder of the run directory, see :mod:`quadid.pipeline.store`):
 
 ``rotor``
-    The base rotor map: fitted on thrust-stand tables when given, else the
-    Crazyflie 2.1 firmware's published map (the one its controller inverts).
+    The base rotor map: fitted on thrust-stand tables when given (with their
+    thrust coefficient when they have rotor speeds), else the vehicle
+    description's, else the Crazyflie 2.1 firmware's published map (the one
+    its controller inverts).
 ``ingest``
     Per log, in parallel (one worker per log): canonical Parquet export and the
-    in-flight rotor fit (thrust gains, lag, m/J).
+    vehicle identification of the log (:func:`ident.vehicle.identify.identify_flight`:
+    data quality, motor lags, thrust coefficient and gains, band-limited inertias).
 ``vehicle``
-    The per-log fits pooled: identified inertias, thrust gains, actuator lag
-    and gain; the refined rotor map (:mod:`quadid.pipeline.vehicle`).
+    The per-log identifications pooled: inertias with intervals, thrust
+    coefficient, gains, motor lags, the data-quality findings and the reasons
+    for every value not identified; the refined rotor map and the completed
+    vehicle description (:mod:`quadid.pipeline.vehicle`).
 ``rates``
     The PWA model of the rate dynamics, with residual bounds; one-step and
     50-step prediction errors against the linear hover model on held-back flights.
@@ -19,8 +24,11 @@ Steps (each a folder of the run directory, see :mod:`quadid.pipeline.store`):
     analysis; disturbance bounds grown until every sample is inside.
 ``verify``
     The same monitors on the paper's model, the nominal model of the logged
-    vehicle, and the refined model with the controller as flown and re-designed
-    for the identified inertias, over the battery voltages the logs saw.
+    vehicle, the identified vehicle with the controller as flown (the
+    firmware's rate PID at 500 Hz with the gains the logs carry, else the
+    firmware defaults), and the refined PWA model with the paper's gains on
+    the nominal J and re-designed for the identified inertias, over the
+    battery voltages the logs saw.
 ``report``
     ``report.html`` and its PNGs.
 """
@@ -36,36 +44,40 @@ import shlex
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ident.vehicle.control import design_rate, design_rate_lagged
+from ident.vehicle.firmware_pid import FirmwareRateGains, logged_rate_gains, motor_model_from_maps
 from ident.errors import FitError, IdentError
 from ident.modelio import file_sha256, load_model, make_provenance, package_version, save_model
+from ident.vehicle.description import VehicleDescription, load_vehicle
 from ident.vehicle.quadrotor import QuadrotorParams
 from ident.logs.flightlog import FlightLog
 from ident.pwa.plot import plot_pwa_fit
-from ident.rotor.flight import FlightRotorFit
+from ident.rotor.estimate import Estimate, pool
 from ident.rotor.map import published_map
 from ident.rotor.fit import fit_rotor_stand, plot_rotor_fit
+from ident.rotor.speed import stand_thrust_coefficient
 from ident.rotor.stand import read_thrust_stand
 from reach.algorithms import TaylorZonotope
 from reach.conformance import check_conformance
 from reach.controller import RATE_STATES
 from reach.errors import ModelValidationError, ReachError, SpecificationError
 from reach.plot import plot_flowpipe
-from reach.solve import verify_nominal, verify_pwa
+from reach.solve import verify_firmware, verify_nominal, verify_pwa
 from reach.spec import parse_intervals, parse_monitor
 
 from . import rates
-from .figures import plot_flight_thrust, plot_prediction_errors
-from .logwork import LogWork, process_log
+from .figures import plot_flight_thrust, plot_prediction_errors, plot_vehicle
+from .logwork import LogWork, identify_log, process_log
 from .report import render_report
 from .store import RunStore, StepResult
 from .vehicle import battery_actuator, identify_vehicle, within_command_span
+from .vehicle_report import vehicle_sections
 
 #: The base rotor map when no thrust-stand table is given.
 DEFAULT_BASE_MAP = "firmware_cf21_legacy"
@@ -85,6 +97,8 @@ class RunOptions:
     logs: tuple[str, ...]
     out: Path
     thrust_stand: tuple[str, ...] = ()
+    vehicle: str | None = None
+    mass: float | None = None
     nominal: str = "models/crazyflie21-nominal.json"
     paper: str = "models/crazyflie1-paper.json"
     validate: tuple[str, ...] = ()
@@ -95,6 +109,7 @@ class RunOptions:
     monitors: tuple[str, ...] = DEFAULT_MONITORS
     period: float = 1.0
     seed: int = 0
+    rate_options: rates.RateOptions = rates.RateOptions()
 
 
 def _slug(text: str) -> str:
@@ -113,11 +128,15 @@ class _Pipeline:
         self.opts = opts
         self.store = store
         self.tick = tick
-        self.hashes = {p: file_sha256(p) for p in (*opts.logs, *opts.validate, *opts.thrust_stand)}
+        files = (*opts.logs, *opts.validate, *opts.thrust_stand, *((opts.vehicle,) if opts.vehicle else ()))
+        self.hashes = {p: file_sha256(p) for p in files}
         self.nominal: QuadrotorParams = self._quadrotor(opts.nominal)
         self.paper: QuadrotorParams = self._quadrotor(opts.paper)
+        self.description = self._description()
         self.steps: list[StepResult] = []
         self.logs: dict[str, FlightLog] = {}
+        #: The per-log identifications of an ingest step run in this process (``None`` when it was reused).
+        self.fresh_works: list[LogWork] | None = None
 
     @staticmethod
     def _quadrotor(path: str) -> QuadrotorParams:
@@ -125,6 +144,20 @@ class _Pipeline:
         if not isinstance(model, QuadrotorParams):
             raise IdentError(f"{path}: not a quadrotor model file")
         return model
+
+    def _description(self) -> VehicleDescription:
+        """The vehicle description: ``--vehicle`` (else the nominal model's frame), ``--mass`` over its mass."""
+        opts = self.opts
+        description = (load_vehicle(opts.vehicle) if opts.vehicle
+                       else VehicleDescription.from_nominal(self.nominal))
+        if opts.mass is not None:
+            if not opts.mass > 0:
+                raise IdentError(f"--mass must be positive, got {opts.mass}")
+            description = description.with_mass(opts.mass, "given: quadid run --mass")
+        elif description.mass is not None and "mass" not in description.sources:
+            description = replace(description, sources={**description.sources,
+                                                        "mass": f"given in {opts.vehicle}"})
+        return description
 
     def _step(self, name: str, options: dict, inputs: dict, work: Callable[[Path], dict]) -> StepResult:
         self.tick(name)
@@ -140,32 +173,47 @@ class _Pipeline:
     def rotor(self) -> StepResult:
         stand = self.opts.thrust_stand
 
+        described = self.description.rotor_map
+
         def work(folder: Path) -> dict:
             if not stand:
-                base = published_map(DEFAULT_BASE_MAP)
-                save_model(base, folder / "rotor-base.json", self._provenance([], {"published": DEFAULT_BASE_MAP}))
-                return {"source": f"published: {DEFAULT_BASE_MAP}", "model": "rotor-base.json", "plot": None,
-                        "family": base.family}
+                base = described or published_map(DEFAULT_BASE_MAP)
+                source = (f"the vehicle description's ({base.source})" if described
+                          else f"published: {DEFAULT_BASE_MAP}")
+                save_model(base, folder / "rotor-base.json", self._provenance([], {"base": source}))
+                return {"source": source, "model": "rotor-base.json", "plot": None, "family": base.family,
+                        "stand_thrust_coefficient": None}
             tables = [read_thrust_stand(p) for p in stand]
             self._check_unchanged({t.path: t.sha256 for t in tables})
             fit = fit_rotor_stand(tables)
             save_model(fit.map, folder / "rotor-base.json", self._provenance(stand, {"family": "auto"}))
             plot_rotor_fit(fit, tables, str(folder / "rotor-fit.png"))
             res = fit.map.residual
+            with_speeds = [stand_thrust_coefficient(t) for t in tables if t.omega is not None]
+            kf = pool(with_speeds) if with_speeds else None
             return {"source": "thrust stand", "model": "rotor-base.json", "plot": "rotor-fit.png",
                     "family": fit.map.family, "train_rmse_g": res.train_rms_g,
                     "validation_rmse_g": res.validation_rms_g, "validation_max_g": res.validation_max_g,
-                    "families": [s.to_dict() for s in fit.scores]}
+                    "families": [s.to_dict() for s in fit.scores],
+                    "stand_thrust_coefficient": None if kf is None else kf.to_dict()}
 
-        return self._step("rotor", {}, {"stand": [self.hashes[p] for p in stand]}, work)
+        options = {"described": None if described is None else described.to_dict()}
+        return self._step("rotor", options, {"stand": [self.hashes[p] for p in stand]}, work)
 
-    def ingest(self, base_step: StepResult) -> tuple[StepResult, list[LogWork]]:
+    @staticmethod
+    def _stand_kf(base_step: StepResult) -> Estimate | None:
+        stand = base_step.result.get("stand_thrust_coefficient")
+        return None if stand is None else Estimate(stand["value"], stand["std"], stand["unit"],
+                                                   stand.get("systematic", 0.0))
+
+    def ingest(self, base_step: StepResult) -> StepResult:
         base = load_model(base_step.folder / "rotor-base.json")
         paths = list(dict.fromkeys((*self.opts.logs, *self.opts.validate)))
         names = _log_names(paths)
+        stand_kf = self._stand_kf(base_step)
 
         def work(folder: Path) -> dict:
-            jobs = [(p, str(folder / n), base, self.nominal.m, self.nominal.arm, self.nominal.config)
+            jobs = [(p, str(folder / n), base, self.description, self.nominal, stand_kf)
                     for p, n in zip(paths, names)]
             workers = max(1, min(self.opts.workers, len(jobs)))
             if workers == 1:
@@ -174,19 +222,36 @@ class _Pipeline:
                 with ProcessPoolExecutor(max_workers=workers) as pool:
                     done = list(pool.map(process_log, *zip(*jobs)))
             self._check_unchanged({w.path: w.summary["sha256"] for w in done})
-            return {"workers": workers, "logs": [_work_entry(w) for w in done]}
+            self.fresh_works = done
+            return {"workers": workers, "logs": [w.to_dict() for w in done]}
 
         # what is ingested does not depend on the order of the logs (the rates step does: it holds one back)
         inputs = {"logs": sorted([p, n, self.hashes[p]] for p, n in zip(paths, names)), "base": base_step.key}
-        step = self._step("ingest", {"nominal": self.nominal.to_dict()}, inputs, work)
+        options = {"nominal": self.nominal.to_dict(), "vehicle": self.description.to_dict()}
+        step = self._step("ingest", options, inputs, work)
         try:
-            works = [_work_of(entry) for entry in step.result["logs"]]
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            entries = {e["path"]: e["parquet"] for e in step.result["logs"]}
+        except (KeyError, TypeError) as exc:
             raise IdentError(f"{step.folder / 'step.json'}: not a valid ingest record ({exc!r}); "
                              "run without --resume") from None
         # every later step reads the canonical export, so no log file is parsed twice
-        self.logs = {w.path: FlightLog.from_parquet(step.folder / w.parquet) for w in works}
-        return step, works
+        self.logs = {path: FlightLog.from_parquet(step.folder / parquet) for path, parquet in entries.items()}
+        return step
+
+    def _works(self, base_step: StepResult, ingest_step: StepResult) -> list[LogWork]:
+        """The per-log identifications: the ones the ingest step just made, else made again from its exports.
+
+        Step state is JSON only (nothing is unpickled from a run folder), so a
+        reused ingest step gives its logs, not its identification objects; they
+        are needed only when the vehicle step runs, and are then recomputed
+        from the Parquet exports, which hold exactly what the reader read.
+        """
+        if self.fresh_works is not None:
+            return self.fresh_works
+        base = load_model(base_step.folder / "rotor-base.json")
+        stand_kf = self._stand_kf(base_step)
+        return [identify_log(self.logs[e["path"]], e["path"], e["parquet"], base, self.description, self.nominal,
+                             stand_kf) for e in ingest_step.result["logs"]]
 
     def _check_unchanged(self, read: dict[str, str]) -> None:
         """Refuse files whose bytes, as a reader hashed them, differ from those hashed when the run started."""
@@ -195,24 +260,32 @@ class _Pipeline:
                 raise IdentError(f"{path} changed during the run (sha256 {self.hashes[path][:12]} when it started, "
                                  f"{sha[:12]} when read); run again on the finished file")
 
-    def vehicle(self, base_step: StepResult, ingest_step: StepResult, works: list[LogWork]) -> StepResult:
+    def vehicle(self, base_step: StepResult, ingest_step: StepResult) -> StepResult:
         base = load_model(base_step.folder / "rotor-base.json")
-        fits = [w.flight_fit for w in works if w.flight_fit is not None]
 
         def work(folder: Path) -> dict:
-            if not fits:
-                raise FitError("no log supports an in-flight rotor fit: "
-                               + "; ".join(f"{w.path}: {w.flight_fit_error}" for w in works))
-            vehicle = identify_vehicle(fits, self.nominal, base)
-            prov = self._provenance([w.path for w in works], {"step": "vehicle"})
+            works = self._works(base_step, ingest_step)
+            idents = [w.identification for w in works if w.identification is not None]
+            if not idents:
+                raise FitError("no log supports a vehicle identification: "
+                               + "; ".join(f"{w.path}: {w.identification_error}" for w in works))
+            vehicle = identify_vehicle(idents, self.nominal, self.description, base)
+            prov = self._provenance([w.path for w in works] + ([self.opts.vehicle] if self.opts.vehicle else []),
+                                    {"step": "vehicle"})
             save_model(vehicle.params, folder / "quadrotor-identified.json", prov)
             save_model(vehicle.rotor, folder / "rotor-refined.json", prov)
-            plot_flight_thrust(list(self.logs.values()), vehicle.rotor, self.nominal.m, folder / "flight-thrust.png")
-            return {**vehicle.to_dict(self.nominal), "model": "quadrotor-identified.json",
-                    "rotor_model": "rotor-refined.json", "plot": "flight-thrust.png"}
+            save_model(vehicle.description, folder / "vehicle.json", prov)
+            plot_vehicle([i.to_dict() for i in idents], self.nominal.J, folder / "inertia-bands.png")
+            doc = vehicle.to_dict(self.nominal)
+            plot_flight_thrust(list(self.logs.values()), vehicle.rotor, doc["mass_kg"], folder / "flight-thrust.png")
+            return {**doc, "model": "quadrotor-identified.json",
+                    "rotor_model": "rotor-refined.json", "bands_plot": "inertia-bands.png",
+                    "thrust_plot": "flight-thrust.png",
+                    "logs_not_identifiable": [{"path": w.path, "reason": w.identification_error}
+                                              for w in works if w.identification is None]}
 
-        return self._step("vehicle", {"nominal": self.nominal.to_dict()},
-                          {"ingest": ingest_step.key, "base": base_step.key}, work)
+        options = {"nominal": self.nominal.to_dict(), "vehicle": self.description.to_dict()}
+        return self._step("vehicle", options, {"ingest": ingest_step.key, "base": base_step.key}, work)
 
     def _split(self) -> tuple[list[str], list[str]]:
         logs = list(self.opts.logs)
@@ -226,6 +299,8 @@ class _Pipeline:
         lag = vehicle_step.result["actuator_time_constant_s"]
         train_paths, val_paths = self._split()
         train_logs, val_logs = [self.logs[p] for p in train_paths], [self.logs[p] for p in val_paths]
+        regressors = rates.regressors_for(train_logs + val_logs)
+        J, J_from = rates.reference_inertia(params, self.nominal)
 
         skipped: list[dict[str, str]] = []
 
@@ -233,7 +308,7 @@ class _Pipeline:
             designs = []
             for log in logs:
                 try:
-                    d = rates.design([log], rotor, params, lag, offset)
+                    d = rates.design([log], rotor, params, lag, offset, regressors)
                 except FitError as exc:
                     skipped.append({"path": log.meta.source, "reason": str(exc)})
                     continue
@@ -243,36 +318,40 @@ class _Pipeline:
 
         train = stack(train_logs, 0)
         val = stack(val_logs, 0 if train is None else int(train.segment.max()) + 1)
+        options = self.opts.rate_options
 
         def work(folder: Path) -> dict:
             if train is None:
                 raise FitError("no training log has airborne rate data: " + json.dumps(skipped))
-            fit, selection = rates.fit_rates(train, val, modes=self.opts.modes, seed=self.opts.seed)
-            save_model(fit.model, folder / "pwa-rates.json",
+            fit = rates.fit_rates(train, val, J, modes=self.opts.modes, options=options, seed=self.opts.seed)
+            model = fit.model
+            save_model(model, folder / "pwa-rates.json",
                        self._provenance(train_paths + val_paths,
-                                        {"regressors": list(rates.REGRESSORS), "rotor_lag_s": lag,
-                                         "modes": self.opts.modes, "seed": self.opts.seed}))
-            hover = rates.hover_model(self.nominal, train)
-            errors = rates.prediction_errors(fit.model, hover, val or train)
-            plot_pwa_fit(fit, train.X, train.Y, folder / "pwa-fit.png")
-            plot_prediction_errors(errors, fit.model.outputs, fit.model.dt, folder / "prediction-errors.png")
+                                        {"regressors": list(model.regressors), "rotor_lag_s": lag,
+                                         "modes": self.opts.modes, "seed": self.opts.seed,
+                                         "refinement": options.to_dict(), "reference_J": list(J)}))
+            held, X_held = (val, fit.refined.X_val) if val is not None else (train, fit.refined.X)
+            errors = rates.prediction_errors(fit, train, held, X_held, params)
+            plot_pwa_fit(fit.clustering, train.X, train.Y, folder / "pwa-fit.png")
+            plot_prediction_errors(errors, folder / "prediction-errors.png")
+            logs_used = [d for d in (train, val) if d is not None]
+            sources = {src: {"torques": ts, "note": note} for d in logs_used
+                       for src, ts, note in zip(d.sources, d.torque_sources, d.notes)}
+            vrange = list(rates.RateDesign.stack(logs_used).vbat_range)
             return {
                 "model": "pwa-rates.json", "plot": "pwa-fit.png", "errors_plot": "prediction-errors.png",
-                "modes": fit.n_modes, "parameter_sets": fit.n_parameter_sets, "mode_selection": selection,
-                "train_fit_pct": np.asarray(fit.train_fit_pct).tolist(),
-                "validation_fit_pct": None if fit.validation_fit_pct is None
-                else np.asarray(fit.validation_fit_pct).tolist(),
-                "fit_time_s": fit.fit_time_s, "errors_on": "validation" if val is not None else "training",
-                "errors": {k: {kk: vv for kk, vv in v.items() if kk != "rms_by_horizon"} for k, v in errors.items()},
-                "regressors": list(rates.REGRESSORS), "outputs": list(fit.model.outputs),
-                "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped,
-                "residual_bound": [m.residual_bound.tolist() for m in fit.model.modes],
-                "vbat_range": list(train.vbat_range if val is None else
-                                   (min(train.vbat_range[0], val.vbat_range[0]),
-                                    max(train.vbat_range[1], val.vbat_range[1]))),
+                "modes": model.n_modes, "parameter_sets": len(set(model.parameter_groups)),
+                "mode_selection": fit.selection, "errors_on": "validation" if val is not None else "training",
+                "errors": errors, "regressors": list(model.regressors), "outputs": list(model.outputs),
+                "mode_physics": rates.physics_summary(fit), "reference_J": list(J), "reference_J_from": J_from,
+                "refinement": {**options.to_dict(), "cost_before": fit.refined.cost_before,
+                               "cost_after": fit.refined.cost_after},
+                "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped, "inputs": sources,
+                "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
             }
 
-        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "nominal": self.nominal.to_dict()},
+        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "options": options.to_dict(),
+                                    "nominal": self.nominal.to_dict()},
                           {"vehicle": vehicle_step.key, "ingest": ingest_step.key,
                            "train": [self.hashes[p] for p in train_paths],
                            "validation": [self.hashes[p] for p in val_paths]},
@@ -281,16 +360,25 @@ class _Pipeline:
 
     def conformance(self, rates_step: StepResult, data: dict) -> StepResult:
         model = load_model(rates_step.folder / "pwa-rates.json")
-        rows = rates.RateDesign.stack([d for d in (data["train"], data["validation"]) if d is not None])
+        window = rates_step.result["mode_selection"]["observer_window"]
+        parts = {k: d for k, d in data.items() if d is not None}
 
         def work(folder: Path) -> dict:
-            result = check_conformance(model, rows.X, rows.Y, rows.segment, horizon=CONFORMANCE_HORIZON)
+            doc: dict[str, Any] = {}
+            if "validation" in parts and "train" in parts:
+                held = rates.held_back_conformance(model, parts["train"], parts["validation"], window,
+                                                   CONFORMANCE_HORIZON)
+                doc["held_back"] = {**held.to_dict(), "logs": list(dict.fromkeys(parts["validation"].sources))}
+            rows = rates.RateDesign.stack(list(parts.values()))
+            X = np.vstack([rates.model_regressors(model, d, window) for d in parts.values()])
+            result = check_conformance(model, X, rows.Y, rows.segment, horizon=CONFORMANCE_HORIZON)
             save_model(result.model, folder / "pwa-refined.json",
                        self._provenance(list(self.opts.logs) + list(self.opts.validate),
                                         {"step": "conformance", "horizon": CONFORMANCE_HORIZON}))
-            return {**result.to_dict(), "model": "pwa-refined.json", "vbat_range": list(rows.vbat_range)}
+            return {**result.to_dict(), **doc, "model": "pwa-refined.json", "vbat_range": list(rows.vbat_range)}
 
-        return self._step("conformance", {"horizon": CONFORMANCE_HORIZON}, {"rates": rates_step.key}, work)
+        return self._step("conformance", {"horizon": CONFORMANCE_HORIZON},
+                          {"rates": rates_step.key}, work)
 
     def verify(self, vehicle_step: StepResult, conf_step: StepResult) -> StepResult:
         identified = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
@@ -301,13 +389,22 @@ class _Pipeline:
                                     published_map(DEFAULT_BASE_MAP), identified, vbat, lag)
         flown = design_rate(self.nominal.J)
         redesigned = design_rate_lagged(identified.J, lag)
+        firmware = logged_rate_gains(self.logs.values())
+        gains_note = ("logged parameters" if firmware is not None
+                      else "firmware defaults: the logs carry no pid_rate parameters")
+        firmware = firmware or FirmwareRateGains()
+        motors = motor_model_from_maps(load_model(vehicle_step.folder / "rotor-refined.json"),
+                                       published_map(DEFAULT_BASE_MAP), vbat, lag)
         opts = self.opts
         loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None]] = [
             (f"paper model ({self.paper.name})", "paper gains (pole placement on its J)",
              lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None),
             (f"nominal model ({self.nominal.name})", "gains placed on the nominal J",
              lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None),
-            ("refined PWA model (identified)", "as flown: gains placed on the nominal J",
+            ("identified vehicle (rigid body)", f"as flown: firmware rate PID at 500 Hz ({gains_note})",
+             lambda mon: verify_firmware(identified, firmware, "mc1", opts.x0, mon, opts.period, motors=motors),
+             vbat),
+            ("refined PWA model (identified)", "paper gains placed on the nominal J",
              lambda mon: within_command_span(verify_pwa(refined, flown, opts.x0, mon, opts.period,
                                                         actuator=actuator, controller_name="nominal J"),
                                              flown, identified), vbat),
@@ -342,12 +439,20 @@ class _Pipeline:
                     entry.update({k: doc[k] for k in ("verdict", "reason", "time_s", "symbolic_states",
                                                       "fixpoint_index", "bounds", "bounds_last_period",
                                                       "witness")})
+                    entry["controller_spec"] = doc["controller"]
                     entry.update({"flowpipe": f"{slug}.csv", "plot": f"{slug}.png"})
                     verdicts.append(entry)
             (folder / "verdicts.json").write_text(json.dumps(verdicts, indent=2, default=str) + "\n")
             (folder / "actuator.json").write_text(json.dumps(actuator.to_dict(), indent=2) + "\n")
+            (folder / "firmware-gains.json").write_text(json.dumps(firmware.to_dict(), indent=2) + "\n")
+            (folder / "motors.json").write_text(json.dumps(motors.to_dict(), indent=2) + "\n")
             (folder / "commands.txt").write_text(verify_commands(opts.nominal, opts.x0, opts.period))
             return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
+                    "as_flown": {"controller": "firmware-pid", "gains": firmware.to_dict(), "gains_source": gains_note,
+                                 "model": "identified vehicle (rigid body): identified J, refined rotor map, lag",
+                                 "motors": motors.to_dict(),
+                                 "why_not_pwa": "the firmware's rate PID runs at 500 Hz; the PWA model samples "
+                                                f"at {1 / refined.dt:g} Hz and says nothing between its samples"},
                     "gains_flown": {"K_I": flown.K_I.tolist(), "K_f": flown.K_f.tolist()},
                     "gains_redesigned": {"K_I": redesigned.K_I.tolist(), "K_f": redesigned.K_f.tolist(),
                                          "poles": [[p.real, p.imag] for p in redesigned.poles]},
@@ -360,36 +465,24 @@ class _Pipeline:
 
 
 def verify_commands(nominal: str, x0: str, period: float) -> str:
-    """``verify/commands.txt``: the refined verdicts re-run from the saved files alone.
+    """``verify/commands.txt``: the identified and refined verdicts re-run from the saved files alone.
 
     A bash script: it changes to the run folder it lies in, so the run folder
     may be moved, and every word is quoted (:func:`shlex.join`), so no path or
     option can break a command or run one of its own.
     """
-    common = ["--actuator", "verify/actuator.json", "--x0", x0, "--period", repr(float(period))]
+    common = ["--x0", x0, "--period", repr(float(period))]
     model = "conformance/pwa-refined.json"
-    lines = [["quadid", "verify", model, "--controller", str(Path(nominal).resolve()), *common],
+    lines = [["quadid", "verify", "vehicle/quadrotor-identified.json", "--rate-controller", "firmware-pid",
+              "--gains", "verify/firmware-gains.json", "--motors", "verify/motors.json", *common],
+             ["quadid", "verify", model, "--controller", str(Path(nominal).resolve()),
+              "--actuator", "verify/actuator.json", *common],
              ["quadid", "verify", model, "--controller", "vehicle/quadrotor-identified.json", "--lag-aware",
-              *common]]
-    return ("# re-run the refined verdicts from the saved models alone: bash verify/commands.txt "
+              "--actuator", "verify/actuator.json", *common]]
+    return ("# re-run the identified and refined verdicts from the saved models alone: bash verify/commands.txt "
             "(add --monitor ... --json)\n"
             'cd "$(dirname "$0")/.." || exit 1\n'
             + "".join(shlex.join(line) + "\n" for line in lines))
-
-
-def _work_entry(w: LogWork) -> dict[str, Any]:
-    """What the ingest step records of one log (JSON; all a later run needs to reuse it)."""
-    return {"path": w.path, "parquet": w.parquet, "summary": w.summary,
-            "flight_fit": None if w.flight_fit is None else w.flight_fit.to_dict(),
-            "flight_fit_error": w.flight_fit_error, "peak_rss_mb": w.peak_rss_mb}
-
-
-def _work_of(entry: dict[str, Any]) -> LogWork:
-    """The :class:`LogWork` of an ingest entry (never unpickled: the step state is JSON)."""
-    fit = entry["flight_fit"]
-    return LogWork(entry["path"], entry["summary"], entry["parquet"],
-                   None if fit is None else FlightRotorFit.from_dict(fit), entry["flight_fit_error"],
-                   entry["peak_rss_mb"])
 
 
 def check_options(opts: RunOptions) -> None:
@@ -448,8 +541,8 @@ def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     t0 = time.perf_counter()
     base = pipe.rotor()
-    ingest, works = pipe.ingest(base)
-    vehicle = pipe.vehicle(base, ingest, works)
+    ingest = pipe.ingest(base)
+    vehicle = pipe.vehicle(base, ingest)
     rates_step, data = pipe.rate_model(ingest, vehicle)
     conf = pipe.conformance(rates_step, data)
     verify = pipe.verify(vehicle, conf)
@@ -494,30 +587,41 @@ def _report(doc: dict[str, Any], out: Path) -> None:
     sections = [
         {"title": "Rotor map",
          "text": f"Base map: {doc['rotor']['source']} ({doc['rotor']['family']}). In flight, per-motor gains over "
-                 "it, the actuator lag and the inertias were identified with the nominal mass.",
+                 "it (from the rotor speeds where the logs have them, else from the accelerometer) and the motor "
+                 "lags were identified.",
          "tables": [{"header": ["motor", "thrust gain", "95 % interval"],
-                     "rows": [[i + 1, g["value"], f"[{g['ci95'][0]:.4f}, {g['ci95'][1]:.4f}]"]
+                     "rows": [[i + 1, g["value"], "not identified" if not g.get("ci95") else
+                               f"[{g['ci95'][0]:.4f}, {g['ci95'][1]:.4f}]"]
                               for i, g in enumerate(v["thrust_gains"])]}],
          "images": ([{"src": f"rotor/{doc['rotor']['plot']}", "alt": "thrust-stand fit"}] if doc["rotor"]["plot"]
-                    else []) + [{"src": f"vehicle/{doc['vehicle']['plot']}", "alt": "in-flight thrust fit and residuals"}]},
-        {"title": "Identified vehicle",
-         "text": f"Pooled from {v['logs_pooled']} log(s); actuator time constant "
-                 f"{v['actuator_time_constant_s'] * 1e3:.1f} ms. Not identified: {'; '.join(v['not_identified'])}."
-                 + "".join(f" WARNING: {w}." for w in v["warnings"]),
-         "tables": [{"header": ["axis", "J identified [kg m^2]", "95 % interval", "J nominal", "ratio"],
-                     "rows": [[ax, v["J"][i], f"[{v['J_ci95'][i][0]:.4g}, {v['J_ci95'][i][1]:.4g}]",
-                               v["J_nominal"][i], v["J_ratio_to_nominal"][i]] for i, ax in enumerate("xyz")]}],
-         "images": []},
+                    else []) + [{"src": f"vehicle/{doc['vehicle']['thrust_plot']}",
+                                 "alt": "in-flight thrust fit and residuals"}]},
+        *vehicle_sections(doc),
         {"title": "PWA rate model",
          "text": f"{r['modes']} mode(s), {r['parameter_sets']} parameter set(s); regressors "
                  f"{', '.join(r['regressors'])}; trained on {', '.join(r['train_logs'])}; errors on "
-                 f"{r['errors_on']} data ({', '.join(r['validation_logs']) or 'training logs'}).",
-         "tables": [{"header": ["model", "one-step RMS p, q, r [rad/s]", "50-step RMS p, q, r [rad/s]"],
-                     "rows": [[name, ", ".join(f"{x:.4g}" for x in e["one_step_rms"]),
-                               ", ".join(f"{x:.4g}" for x in e["50_step_rms"])]
-                              for name, e in r["errors"].items()]}],
+                 f"{r['errors_on']} data ({', '.join(r['validation_logs']) or 'training logs'}). Each mode is held to a "
+                 f"stable rate block and torque gains of the physical sign with J within "
+                 f"{r['refinement']['j_ratio'][0]:g}-{r['refinement']['j_ratio'][1]:g} x the {r['reference_J_from']} "
+                 f"J, then refined for {r['refinement']['horizon']}-step open-loop prediction; "
+                 f"{'a disturbance state estimated over the ' + str(r['mode_selection']['observer_window']) + ' samples before each prediction is held over it' if r['mode_selection']['observer_window'] else 'no disturbance state'}. "
+                 f"Number of modes: {r['mode_selection']['criterion']}. Torques: "
+                 + "; ".join(f"{Path(k).name}: {v['torques']}" + (f" ({v['note']})" if v["note"] else "")
+                             for k, v in r["inputs"].items()) + ". "
+                 + " ".join(f"{h} step(s): {t['ratio']:.3g} x the constant predictor ({'met' if t['met'] else 'NOT met'}, "
+                            f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items()),
+         "tables": [{"header": ["model"] + [f"{h}-step error [rad/s]" for h in r["errors"]["horizons"]]
+                     + [f"{h}-step / constant" for h in r["errors"]["horizons"]]
+                     + [f"{h}-step RMS p, q, r / constant" for h in r["errors"]["horizons"]],
+                     "rows": [[name] + [float(x) for x in e["omega_error"]] + [float(x) for x in e["ratio_to_constant"]]
+                              + [", ".join(f"{x:.3g}" for x in row) for row in e["rms_ratio_to_constant"]]
+                              for name, e in r["errors"]["models"].items()]},
+                    {"header": ["mode", "spectral radius", "torque sign", "implied J [kg m^2]", "J / reference"],
+                     "rows": [[i, m["spectral_radius"], "physical" if m["torque_sign_ok"] else "WRONG",
+                               ", ".join(f"{x:.3g}" for x in m["implied_J"]), ", ".join(f"{x:.3g}" for x in m["J_ratio"])]
+                              for i, m in enumerate(r["mode_physics"])]}],
          "images": [{"src": f"rates/{r['plot']}", "alt": "PWA regions and fit"},
-                    {"src": f"rates/{r['errors_plot']}", "alt": "prediction error vs horizon"}]},
+                    {"src": f"rates/{r['errors_plot']}", "alt": "prediction error vs horizon, ratio to the constant predictor"}]},
         {"title": "Conformance",
          "text": f"{c['windows']} windows of {c['horizon']} samples replayed through the model's reachability "
                  f"analysis from their measured initial states, with the measured torques: {c['samples']} samples "
@@ -525,7 +629,13 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                  f"{100 * c['coverage']:.0f} %). Worst margin {_num(c['worst_margin_before'])} rad/s before and "
                  f"{_num(c['worst_margin'])} rad/s after growing the disturbance bounds ({c['rounds']} rounds): "
                  f"{'conformant' if c['conformant'] else 'NOT conformant on every sample'}. Battery voltages of "
-                 f"these rows: {c['vbat_range'][0]:.3f} to {c['vbat_range'][1]:.3f} V.",
+                 f"these rows: {c['vbat_range'][0]:.3f} to {c['vbat_range'][1]:.3f} V."
+                 + (f" Held back ({', '.join(Path(x).name for x in c['held_back']['logs'])}), with the bounds grown on "
+                    f"the training logs only: {100 * c['held_back']['inside_fraction']:.1f} % of its "
+                    f"{c['held_back']['samples'] + c['held_back']['unchecked']} samples inside their reach sets "
+                    f"({100 * c['held_back']['coverage']:.1f} % checkable), worst margin "
+                    f"{_num(c['held_back']['worst_margin'])} rad/s."
+                    if "held_back" in c else ""),
          "tables": [{"header": ["mode", "bound before p, q, r [rad/s]", "bound after p, q, r [rad/s]"],
                      "rows": [[i, ", ".join(f"{x:.4g}" for x in b), ", ".join(f"{x:.4g}" for x in a)]
                               for i, (b, a) in enumerate(zip(c["bound_before"], c["bound_after"]))]}],
