@@ -44,6 +44,7 @@ from .errors import RelaxationBoxError, SpecificationError
 from .relax import McCormickRelaxation, parse_relax
 from .sets import Box, contains, interval_hull
 from .spec import BoundedMonitor, TargetMonitor, parse_intervals, parse_monitor
+from .validate import validate_inertias, validate_model, validate_pwa_loop
 
 
 @dataclass
@@ -391,8 +392,10 @@ def verify_nominal(
         If the initial set or a reach set leaves the relaxation box.
     EmptyInitialSetError
         If the initial set meets no mode's invariant.
+    ModelValidationError
+        If the model's parameters are not finite or out of range (:mod:`reach.validate`).
     """
-    J = np.asarray(getattr(params, "J", params), dtype=float).reshape(3)
+    J = validate_inertias(params)
     K = design_rate(J) if gains is None else gains
     loop = rate_loop(J, K)
     rel = _relaxation(relax, box, 1.0)
@@ -558,8 +561,13 @@ def verify_pwa(
     ------
     ModelDomainError
         If a reach set's regressors leave the model's domain box.
+    ModelValidationError
+        If the model fails its checks: a gap, an overlap or an empty region in
+        its partition, a negative bound, names the loop cannot close
+        (:func:`reach.validate.validate_pwa_loop`).
     """
     t_start = time.perf_counter()
+    validate_pwa_loop(model)
     alg = algorithm or ZonotopePWA()
     names_ex = [r for r in model.regressors if r not in model.outputs and not r.startswith("tau_")]
     elo = ehi = None
@@ -718,10 +726,13 @@ def verify_firmware(
     ------
     RelaxationBoxError
         If the rates leave the relaxation box between ticks.
+    ModelValidationError
+        If the model's parameters are not finite or out of range (:mod:`reach.validate`).
     """
     from ident.vehicle.firmware_pid import FirmwareRateGains, simulate_firmware_loop
 
     t_start = time.perf_counter()
+    validate_model(params, "quadrotor model")
     alg = algorithm or ZonotopeSampled()
     rel = _relaxation(relax, box, 2.0)
     loop = firmware_loop(params, gains or FirmwareRateGains(), motors, rel, base_command)

@@ -81,7 +81,6 @@ imports :mod:`reach`.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -92,6 +91,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ident.errors import ModelFileError
+from ident.modelio import read_json
 from ident.rotor.map import RotorMap, published_map
 from ident.rotor.motors import MotorParams
 from ident.vehicle.quadrotor import QuadrotorParams, allocation_matrix, rate_dynamics
@@ -235,12 +235,7 @@ def _param_name(key: str) -> tuple[str, str]:
 
 
 def _json_object(path: str | Path, what: str) -> dict:
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ModelFileError(f"{path}: {exc.strerror or exc}") from None
-    except ValueError as exc:
-        raise ModelFileError(f"{path}: not JSON ({exc})") from None
+    data = read_json(path)          # NaN, overflow and deep nesting refused
     if not isinstance(data, dict):
         raise ModelFileError(f"{path}: expected a JSON object of {what}")
     return data

@@ -28,9 +28,18 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .modes import apply_mode
 from .names import RATES_ROTOR_LAG_S, RATES_TORQUE_SOURCES, comma_list
+from .numbers import file_path, image_path, integer, modes, positive, real, seed
 from .output import emit_json
 from .readopts import add_read_options, read_with_options
+
+#: Options of ``--preset rates`` only: (dest, flag, default).
+_RATES_ONLY = (("rotor_lag", "--rotor-lag", RATES_ROTOR_LAG_S), ("torques", "--torques", "auto"),
+               ("vehicle", "--vehicle", None), ("body_velocity", "--body-velocity", False))
+#: Most modes, largest local data set, longest sample time and longest observer window the command accepts.
+MAX_MODES, MAX_LOCAL_SIZE, MAX_DT_S, MAX_OBSERVER_ROWS = 20, 100_000, 10.0, 1000
+DEFAULT_OBSERVER_ROWS = 20
 
 if TYPE_CHECKING:
     import numpy as np
@@ -53,17 +62,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--regressors", nargs="+", metavar="COL",
                      help="regressor columns, space- or comma-separated, 'x[-j]' for lags")
     src.add_argument("--preset", choices=["rates"], help="rates: (p, q, r, torques) -> next (p, q, r) at 100 Hz")
-    p.add_argument("--modes", default="auto", help="number of modes, or 'auto' (BIC) [default: auto]")
-    p.add_argument("--max-modes", type=int, default=5, help="largest number of modes tried by 'auto' [5]")
-    p.add_argument("--local-size", type=int, default=None, help="local data set size c [2(n+1)+2]")
+    p.add_argument("--modes", type=modes(MAX_MODES), default="auto",
+                   help=f"number of modes up to {MAX_MODES}, or 'auto' (BIC) [default: auto]")
+    p.add_argument("--max-modes", type=integer(1, MAX_MODES), default=5,
+                   help=f"largest number of modes tried by 'auto', at most {MAX_MODES} [5]")
+    p.add_argument("--local-size", type=integer(2, MAX_LOCAL_SIZE), default=None,
+                   help="local data set size c [2(n+1)+2]")
     p.add_argument("--validate", nargs="+", metavar="DATA", default=None, help="validation logs or tables")
-    p.add_argument("--dt", type=float, default=None, help="sample time [s] (logs: 0.01; tables: 1)")
+    p.add_argument("--dt", type=positive(MAX_DT_S, "s"), default=None,
+                   help=f"sample time, at most {MAX_DT_S:g} s (logs: 0.01; tables: 1)")
     p.add_argument("--static", action="store_true",
                    help="outputs on the same row as the regressors (a static regression table); "
                         "default: a time series, outputs at the next row")
-    p.add_argument("--rotor-lag", type=float, default=RATES_ROTOR_LAG_S, metavar="SECONDS",
-                   help=f"rates: rotor time constant applied to the PWM torques [{RATES_ROTOR_LAG_S}]")
-    p.add_argument("--torques", choices=RATES_TORQUE_SOURCES, default="auto",
+    p.add_argument("--rotor-lag", type=real(0.0, 1.0, unit="s"), default=None, metavar="SECONDS",
+                   help=f"--preset rates: rotor time constant applied to the PWM torques, 0..1 s [{RATES_ROTOR_LAG_S}]")
+    p.add_argument("--torques", choices=RATES_TORQUE_SOURCES, default=None,
                    help="rates: torques from the logged rotor speeds, the PWMs, or rotor speeds where plausible [auto]")
     p.add_argument("--vehicle", default=None, metavar="M.json",
                    help="rates: quadrotor model (geometry, inertias of the physics baseline and of the bounds) "
@@ -72,12 +85,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="rates: add the body velocity u, v, w (from logged velocity and attitude) to the regressors")
     p.add_argument("--refine", action="store_true",
                    help="rates: constrain the modes physically and refine them for 50-step prediction")
-    p.add_argument("--observer", type=int, default=20, metavar="ROWS",
-                   help="rates with --refine: disturbance observer window, 0 for none [20]")
-    p.add_argument("--seed", type=int, default=0, help="random seed [0]")
-    p.add_argument("-o", "--out", dest="model_out", default=None, help="write the model JSON here")
+    p.add_argument("--observer", type=integer(0, MAX_OBSERVER_ROWS), default=None, metavar="ROWS",
+                   help=f"rates with --refine: disturbance observer window, 0 for none, at most {MAX_OBSERVER_ROWS} "
+                        f"[{DEFAULT_OBSERVER_ROWS}]")
+    p.add_argument("--seed", type=seed, default=0, help="random seed [0]")
+    p.add_argument("-o", "--out", dest="model_out", type=file_path, default=None, help="write the model JSON here")
     p.add_argument("--json", action="store_true", help="print one JSON document on stdout")
-    p.add_argument("--plot", default=None, metavar="FILE.png", help="plot the regions and the fit")
+    p.add_argument("--plot", type=image_path, default=None, metavar="FILE.png", help="plot the regions and the fit")
     add_read_options(p)
     p.set_defaults(func=run)
 
@@ -102,17 +116,12 @@ def _is_table(path: str) -> bool:
 
 def _read_table(path: str) -> pd.DataFrame:
     """A plain numeric table; bad rows of a CSV are dropped as the log readers drop them."""
-    import pandas as pd
-
-    from ident.errors import FitError
     from ident.logs.readers.csvtable import read_csv_table
+    from ident.logs.readers.table import parquet_frame
 
     if Path(path).suffix.lower() == ".csv":
         return read_csv_table(path).frame
-    try:
-        return pd.read_parquet(path)
-    except (OSError, ValueError) as exc:
-        raise FitError(f"{path}: not a readable Parquet table ({exc})") from None
+    return parquet_frame(path, [])
 
 
 def _design(
@@ -129,6 +138,7 @@ def _design(
     if args.preset == "rates":
         if args.static:
             raise FitError("--static applies to tables given with --regressors, not to --preset rates")
+        apply_mode(args, _RATES_ONLY, (), "")
         dt = args.dt or RATE_DT
         vehicle = _vehicle(args)
         data = rate_data([read_with_options(p, args) for p in paths], dt=dt, time_constant=args.rotor_lag,
@@ -141,6 +151,7 @@ def _design(
         return X, Y, seg, regs, RATE_OUTPUTS, dt
     if not args.output:
         raise FitError("--output is required with --regressors")
+    apply_mode(args, (), _RATES_ONLY, "without --preset rates")
     dt = args.dt or (1.0 if all(_is_table(p) for p in paths) else RATE_DT)
     frames = []
     for i, path in enumerate(paths):
@@ -236,6 +247,10 @@ def run(args: argparse.Namespace) -> int:
     args.output = comma_list(args.output)
     if args.refine and args.preset != "rates":
         raise FitError("--refine needs --preset rates")
+    if args.refine:
+        args.observer = DEFAULT_OBSERVER_ROWS if args.observer is None else args.observer
+    elif args.observer is not None:
+        raise FitError("--observer applies with --refine only")
     data = _design(args.data, args)
     X, Y, seg, regressors, outputs, dt = data
     held = _design(args.validate, args) if args.validate else None

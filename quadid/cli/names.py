@@ -19,6 +19,8 @@ SIM_CONTROLLERS: tuple[str, ...] = ("paper", "firmware-pid")
 RATES_ROTOR_LAG_S = 0.03
 #: :data:`ident.pwa.rates.TORQUE_SOURCES`, where the rates preset takes its torques from.
 RATES_TORQUE_SOURCES: tuple[str, ...] = ("auto", "rotor-speed", "pwm")
+#: :data:`reach.relax.MAX_CELLS`, the largest K of ``--relax cells:K``.
+MAX_RELAX_CELLS = 32
 
 
 def comma_list(values: list[str] | None) -> list[str] | None:

@@ -28,22 +28,36 @@ model and controller given is an error. JSON::
      "bounds_last_period", "fixpoint_contained_in", "periods", "model", "controller": {"name", "gains", ...},
      "relax", "relax_box", "monitor", "period", "initial_set", "algorithm", "model_file"}
 
-Leaving the relaxation box or the PWA model's domain is an error (exit 1).
-Exit code 0 for ``proved``, 4 for ``violated``, 3 for ``unknown`` (2 stays argparse's usage error).
+Leaving the relaxation box or the PWA model's domain is an error (exit 1), and so
+is a model that fails its checks (:mod:`reach.validate`: a gap, an overlap or an
+empty region in a PWA partition, a negative bound, parameters out of range) and a
+number out of range (``--relax cells:K`` with K <= 32, a period or horizon of at
+most 1e5 steps). Exit code 0 for ``proved``, 4 for ``violated``, 3 for ``unknown``,
+1 on any error (usage errors included).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
+from ident.errors import OptionError
+
 from .modelpath import resolve_model
+from .names import MAX_RELAX_CELLS
+from .numbers import file_path, image_path, positive, real
 from .output import emit_json
 
 DEFAULT_CONTROLLER = "models/crazyflie1-paper.json"
 _EXIT = {"proved": 0, "violated": 4, "unknown": 3}
+#: Range of ``--step`` [s] and the longest ``--period`` and ``--horizon`` [s].
+MIN_STEP_S, MAX_STEP_S = 1e-4, 0.1
+MAX_PERIOD_S, MAX_HORIZON_S = 10.0, 3600.0
+#: Most time steps (continuous), ticks (firmware) or samples (PWA) one period or the horizon may span.
+MAX_ANALYSIS_STEPS = 1e5
+#: The firmware rate PID's tick [s] (500 Hz).
+FIRMWARE_TICK_S = 0.002
 #: Which options apply to which analysis: ``quadrotor/paper``, ``quadrotor/firmware-pid``, ``pwa``, ``spaceex``.
 _APPLIES = {
     "relax": {"quadrotor/paper", "quadrotor/firmware-pid"},
@@ -65,13 +79,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``verify`` subcommand."""
     p = subparsers.add_parser("verify", help="prove boundedness / target reaching of the rate loop by reachability")
     p.add_argument("model", help="quadrotor (nominal) or pwa (identified) model file, or a SpaceEx network (.xml)")
-    p.add_argument("--relax", default=None, help="McCormick relaxation: mc1 (default), mc4 or cells:K (quadrotor)")
+    p.add_argument("--relax", type=relax_spec, default=None,
+                   help=f"McCormick relaxation: mc1 (default), mc4 or cells:K with K <= {MAX_RELAX_CELLS} (quadrotor)")
     p.add_argument("--box", default=None, help="relaxation validity box, e.g. p=-1:1,q=-1:1,r=-1:1")
     p.add_argument("--x0", default=None, help="initial set, e.g. p=0.5:0.7,q=-0.8:-0.6,r=0.7:0.9 (p, q, r not given: -1:1; others 0)")
     p.add_argument("--monitor", default=None, help="bounded (default) | target:VAR=lo:hi[,VAR=lo:hi]")
-    p.add_argument("--period", type=float, default=None, help="monitor period T [s] (default 1)")
-    p.add_argument("--horizon", type=float, default=None, help="finite horizon [s] (default: until a fixpoint)")
-    p.add_argument("--step", type=float, default=None, help="time step of the continuous analysis [s] (default 0.002)")
+    p.add_argument("--period", type=positive(MAX_PERIOD_S, "s"), default=None,
+                   help=f"monitor period T, at most {MAX_PERIOD_S:g} s (default 1)")
+    p.add_argument("--horizon", type=positive(MAX_HORIZON_S, "s"), default=None,
+                   help=f"finite horizon, at most {MAX_HORIZON_S:g} s (default: until a fixpoint)")
+    p.add_argument("--step", type=real(MIN_STEP_S, MAX_STEP_S, unit="s"), default=None,
+                   help=f"time step of the continuous analysis, {MIN_STEP_S:g}..{MAX_STEP_S:g} s (default 0.002)")
     p.add_argument("--rate-controller", default=None, choices=("paper", "firmware-pid"),
                    help="quadrotor: the paper's pole placement (default) or the Crazyflie firmware's rate PID")
     p.add_argument("--gains", default=None, metavar="FILE.json",
@@ -88,10 +106,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="pwa: design the gains for the controller's J and the actuator's lag "
                         "(three poles) instead of the paper's two-pole design")
     p.add_argument("--json", action="store_true", help="print one JSON document")
-    p.add_argument("--flowpipe", default=None, metavar="OUT.csv", help="write the flowpipe's interval hulls")
-    p.add_argument("--plot", default=None, metavar="OUT.png", help="draw p, q, r over time and (p, q)")
-    p.add_argument("--spaceex", default=None, metavar="OUT.xml", help="export the automaton (+ .cfg) for SpaceEx")
+    p.add_argument("--flowpipe", type=file_path, default=None, metavar="OUT.csv",
+                   help="write the flowpipe's interval hulls")
+    p.add_argument("--plot", type=image_path, default=None, metavar="OUT.png", help="draw p, q, r over time and (p, q)")
+    p.add_argument("--spaceex", type=file_path, default=None, metavar="OUT.xml",
+                   help="export the automaton (+ .cfg) for SpaceEx")
     p.set_defaults(func=run)
+
+
+def relax_spec(text: str) -> str:
+    """``type=`` of ``--relax``: ``mc1``, ``mc4`` or ``cells:K`` with ``1 <= K <=`` :data:`MAX_RELAX_CELLS`."""
+    t = text.strip().lower()
+    if t in ("mc1", "mc4"):
+        return t
+    head, sep, count = t.partition(":")
+    if head == "cells" and sep and count.isdigit() and 1 <= int(count) <= MAX_RELAX_CELLS:
+        return t
+    raise argparse.ArgumentTypeError(f"expected mc1, mc4 or cells:K with K in 1..{MAX_RELAX_CELLS}, got {text!r}")
+
+
+def _check_steps(args: argparse.Namespace, step: float) -> None:
+    """Refuse analyses that would take more than :data:`MAX_ANALYSIS_STEPS` steps per period or in all."""
+    for what, span in (("--period", args.period), ("--horizon", args.horizon)):
+        if span is not None and span / step > MAX_ANALYSIS_STEPS:
+            raise OptionError(f"{what} {span:g} s is {span / step:.3g} steps of {step:g} s; "
+                              f"at most {MAX_ANALYSIS_STEPS:g} are analysed")
 
 
 def _check_options(args: argparse.Namespace, analysis: str) -> None:
@@ -107,14 +146,16 @@ def _check_options(args: argparse.Namespace, analysis: str) -> None:
 
 def _actuator(path: str | None):
     """The :class:`reach.controller.Actuator` saved in ``path`` (``None`` without a file)."""
+    from ident.modelio import read_json
     from reach.controller import Actuator
     from reach.errors import SpecificationError
 
     if path is None:
         return None
+    data = read_json(path, SpecificationError)
     try:
-        return Actuator.from_dict(json.loads(Path(path).read_text()))
-    except (OSError, ValueError, TypeError, AttributeError) as exc:
+        return Actuator.from_dict(data)
+    except (ValueError, TypeError, AttributeError) as exc:
         raise SpecificationError(f"--actuator {path}: not an actuator file ({exc})") from None
 
 
@@ -126,11 +167,13 @@ def _verify_quadrotor(args: argparse.Namespace, model, box):
     if args.rate_controller == "firmware-pid":
         from ident.vehicle.firmware_pid import read_gains, read_motors
 
+        _check_steps(args, FIRMWARE_TICK_S)
         gains = None if args.gains is None else read_gains(args.gains)
         motors = None if args.motors is None else read_motors(args.motors)
         return verify_firmware(model, gains, args.relax or "mc1", args.x0, monitor, period, args.horizon,
                                motors=motors, box=box)
     alg = TaylorZonotope() if args.step is None else TaylorZonotope(step=args.step)
+    _check_steps(args, alg.step)
     return verify_nominal(model, args.relax or "mc1", args.x0, monitor, period, args.horizon, algorithm=alg, box=box)
 
 
@@ -147,6 +190,7 @@ def _verify_pwa(args: argparse.Namespace, model):
     if not hasattr(ctrl, "J"):
         raise SpecificationError(f"--controller {ctrl_path}: not a quadrotor model")
     exog = parse_intervals(args.exog, "--exog") if args.exog else None
+    _check_steps(args, model.dt)
     actuator = _actuator(args.actuator)
     if args.lag_aware and (actuator is None or actuator.time_constant == 0):
         raise SpecificationError("--lag-aware needs an --actuator with a time constant")

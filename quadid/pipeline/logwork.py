@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ident.errors import IdentError
+from ident.logs.flightlog import FlightLog
 from ident.logs.readers import read_log
 from ident.rotor.estimate import Estimate
 from ident.rotor.flight import FlightRotorFit
@@ -82,6 +83,12 @@ def process_log(path: str, folder: str, base: RotorMap, description: VehicleDesc
     """
     log = read_log(path)
     log.to_parquet(folder)
+    return identify_log(log, str(path), Path(folder).name, base, description, nominal, stand_thrust_coefficient)
+
+
+def identify_log(log: FlightLog, path: str, parquet: str, base: RotorMap, description: VehicleDescription,
+                 nominal: QuadrotorParams, stand_thrust_coefficient: Estimate | None) -> LogWork:
+    """The vehicle identification of a log already read (from its file, or from its Parquet export)."""
     ident, error = None, None
     try:
         ident = replace(identify_flight(log, description, base, nominal,
@@ -89,4 +96,4 @@ def process_log(path: str, folder: str, base: RotorMap, description: VehicleDesc
     except IdentError as exc:
         error = str(exc)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # Linux: kB
-    return LogWork(str(path), log.summary(), Path(folder).name, ident, error, peak)
+    return LogWork(path, log.summary(), parquet, ident, error, peak)

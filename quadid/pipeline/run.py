@@ -37,9 +37,10 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
-import pickle
 import re
+import shlex
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -62,14 +63,17 @@ from ident.rotor.map import published_map
 from ident.rotor.fit import fit_rotor_stand, plot_rotor_fit
 from ident.rotor.speed import stand_thrust_coefficient
 from ident.rotor.stand import read_thrust_stand
+from reach.algorithms import TaylorZonotope
 from reach.conformance import check_conformance
-from reach.errors import ReachError
+from reach.controller import RATE_STATES
+from reach.errors import ModelValidationError, ReachError, SpecificationError
 from reach.plot import plot_flowpipe
 from reach.solve import verify_firmware, verify_nominal, verify_pwa
+from reach.spec import parse_intervals, parse_monitor
 
 from . import rates
 from .figures import plot_flight_thrust, plot_prediction_errors, plot_vehicle
-from .logwork import LogWork, process_log
+from .logwork import LogWork, identify_log, process_log
 from .report import render_report
 from .store import RunStore, StepResult
 from .vehicle import battery_actuator, identify_vehicle, within_command_span
@@ -120,9 +124,9 @@ def _log_names(paths: Sequence[str]) -> list[str]:
 class _Pipeline:
     """One run: options, the step store, and what the steps produced so far."""
 
-    def __init__(self, opts: RunOptions, tick: Callable[[str], None]) -> None:
+    def __init__(self, opts: RunOptions, store: RunStore, tick: Callable[[str], None]) -> None:
         self.opts = opts
-        self.store = RunStore(opts.out, resume=opts.resume)
+        self.store = store
         self.tick = tick
         files = (*opts.logs, *opts.validate, *opts.thrust_stand, *((opts.vehicle,) if opts.vehicle else ()))
         self.hashes = {p: file_sha256(p) for p in files}
@@ -131,6 +135,8 @@ class _Pipeline:
         self.description = self._description()
         self.steps: list[StepResult] = []
         self.logs: dict[str, FlightLog] = {}
+        #: The per-log identifications of an ingest step run in this process (``None`` when it was reused).
+        self.fresh_works: list[LogWork] | None = None
 
     @staticmethod
     def _quadrotor(path: str) -> QuadrotorParams:
@@ -178,6 +184,7 @@ class _Pipeline:
                 return {"source": source, "model": "rotor-base.json", "plot": None, "family": base.family,
                         "stand_thrust_coefficient": None}
             tables = [read_thrust_stand(p) for p in stand]
+            self._check_unchanged({t.path: t.sha256 for t in tables})
             fit = fit_rotor_stand(tables)
             save_model(fit.map, folder / "rotor-base.json", self._provenance(stand, {"family": "auto"}))
             plot_rotor_fit(fit, tables, str(folder / "rotor-fit.png"))
@@ -190,17 +197,20 @@ class _Pipeline:
                     "families": [s.to_dict() for s in fit.scores],
                     "stand_thrust_coefficient": None if kf is None else kf.to_dict()}
 
-        options = {"stand": list(stand), "described": None if described is None else described.to_dict()}
-        return self._step("rotor", options, {p: self.hashes[p] for p in stand}, work)
+        options = {"described": None if described is None else described.to_dict()}
+        return self._step("rotor", options, {"stand": [self.hashes[p] for p in stand]}, work)
 
-    def ingest(self, base_step: StepResult) -> tuple[StepResult, list[LogWork]]:
+    @staticmethod
+    def _stand_kf(base_step: StepResult) -> Estimate | None:
+        stand = base_step.result.get("stand_thrust_coefficient")
+        return None if stand is None else Estimate(stand["value"], stand["std"], stand["unit"],
+                                                   stand.get("systematic", 0.0))
+
+    def ingest(self, base_step: StepResult) -> StepResult:
         base = load_model(base_step.folder / "rotor-base.json")
         paths = list(dict.fromkeys((*self.opts.logs, *self.opts.validate)))
         names = _log_names(paths)
-
-        stand = base_step.result.get("stand_thrust_coefficient")
-        stand_kf = None if stand is None else Estimate(stand["value"], stand["std"], stand["unit"],
-                                                       stand.get("systematic", 0.0))
+        stand_kf = self._stand_kf(base_step)
 
         def work(folder: Path) -> dict:
             jobs = [(p, str(folder / n), base, self.description, self.nominal, stand_kf)
@@ -211,24 +221,51 @@ class _Pipeline:
             else:
                 with ProcessPoolExecutor(max_workers=workers) as pool:
                     done = list(pool.map(process_log, *zip(*jobs)))
-            with open(folder / "work.pkl", "wb") as fh:
-                pickle.dump(done, fh)
+            self._check_unchanged({w.path: w.summary["sha256"] for w in done})
+            self.fresh_works = done
             return {"workers": workers, "logs": [w.to_dict() for w in done]}
 
-        inputs = {p: self.hashes[p] for p in paths} | {"base": base_step.key}
+        # what is ingested does not depend on the order of the logs (the rates step does: it holds one back)
+        inputs = {"logs": sorted([p, n, self.hashes[p]] for p, n in zip(paths, names)), "base": base_step.key}
         options = {"nominal": self.nominal.to_dict(), "vehicle": self.description.to_dict()}
         step = self._step("ingest", options, inputs, work)
-        with open(step.folder / "work.pkl", "rb") as fh:
-            works = pickle.load(fh)
+        try:
+            entries = {e["path"]: e["parquet"] for e in step.result["logs"]}
+        except (KeyError, TypeError) as exc:
+            raise IdentError(f"{step.folder / 'step.json'}: not a valid ingest record ({exc!r}); "
+                             "run without --resume") from None
         # every later step reads the canonical export, so no log file is parsed twice
-        self.logs = {w.path: FlightLog.from_parquet(step.folder / w.parquet) for w in works}
-        return step, works
+        self.logs = {path: FlightLog.from_parquet(step.folder / parquet) for path, parquet in entries.items()}
+        return step
 
-    def vehicle(self, base_step: StepResult, ingest_step: StepResult, works: list[LogWork]) -> StepResult:
+    def _works(self, base_step: StepResult, ingest_step: StepResult) -> list[LogWork]:
+        """The per-log identifications: the ones the ingest step just made, else made again from its exports.
+
+        Step state is JSON only (nothing is unpickled from a run folder), so a
+        reused ingest step gives its logs, not its identification objects; they
+        are needed only when the vehicle step runs, and are then recomputed
+        from the Parquet exports, which hold exactly what the reader read.
+        """
+        if self.fresh_works is not None:
+            return self.fresh_works
         base = load_model(base_step.folder / "rotor-base.json")
-        idents = [w.identification for w in works if w.identification is not None]
+        stand_kf = self._stand_kf(base_step)
+        return [identify_log(self.logs[e["path"]], e["path"], e["parquet"], base, self.description, self.nominal,
+                             stand_kf) for e in ingest_step.result["logs"]]
+
+    def _check_unchanged(self, read: dict[str, str]) -> None:
+        """Refuse files whose bytes, as a reader hashed them, differ from those hashed when the run started."""
+        for path, sha in read.items():
+            if sha != self.hashes[path]:
+                raise IdentError(f"{path} changed during the run (sha256 {self.hashes[path][:12]} when it started, "
+                                 f"{sha[:12]} when read); run again on the finished file")
+
+    def vehicle(self, base_step: StepResult, ingest_step: StepResult) -> StepResult:
+        base = load_model(base_step.folder / "rotor-base.json")
 
         def work(folder: Path) -> dict:
+            works = self._works(base_step, ingest_step)
+            idents = [w.identification for w in works if w.identification is not None]
             if not idents:
                 raise FitError("no log supports a vehicle identification: "
                                + "; ".join(f"{w.path}: {w.identification_error}" for w in works))
@@ -239,12 +276,16 @@ class _Pipeline:
             save_model(vehicle.rotor, folder / "rotor-refined.json", prov)
             save_model(vehicle.description, folder / "vehicle.json", prov)
             plot_vehicle([i.to_dict() for i in idents], self.nominal.J, folder / "inertia-bands.png")
-            return {**vehicle.to_dict(self.nominal), "model": "quadrotor-identified.json",
+            doc = vehicle.to_dict(self.nominal)
+            plot_flight_thrust(list(self.logs.values()), vehicle.rotor, doc["mass_kg"], folder / "flight-thrust.png")
+            return {**doc, "model": "quadrotor-identified.json",
                     "rotor_model": "rotor-refined.json", "bands_plot": "inertia-bands.png",
+                    "thrust_plot": "flight-thrust.png",
                     "logs_not_identifiable": [{"path": w.path, "reason": w.identification_error}
                                               for w in works if w.identification is None]}
 
-        return self._step("vehicle", {}, {"ingest": ingest_step.key, "base": base_step.key}, work)
+        options = {"nominal": self.nominal.to_dict(), "vehicle": self.description.to_dict()}
+        return self._step("vehicle", options, {"ingest": ingest_step.key, "base": base_step.key}, work)
 
     def _split(self) -> tuple[list[str], list[str]]:
         logs = list(self.opts.logs)
@@ -252,7 +293,7 @@ class _Pipeline:
             return logs, list(self.opts.validate)
         return (logs[:-1], logs[-1:]) if len(logs) > 1 else (logs, [])
 
-    def rate_model(self, vehicle_step: StepResult) -> tuple[StepResult, dict]:
+    def rate_model(self, ingest_step: StepResult, vehicle_step: StepResult) -> tuple[StepResult, dict]:
         params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
         rotor = load_model(vehicle_step.folder / "rotor-refined.json")
         lag = vehicle_step.result["actuator_time_constant_s"]
@@ -309,9 +350,11 @@ class _Pipeline:
                 "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
             }
 
-        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed,
-                                    "options": options.to_dict()},
-                          {"vehicle": vehicle_step.key} | {p: self.hashes[p] for p in train_paths + val_paths},
+        step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "options": options.to_dict(),
+                                    "nominal": self.nominal.to_dict()},
+                          {"vehicle": vehicle_step.key, "ingest": ingest_step.key,
+                           "train": [self.hashes[p] for p in train_paths],
+                           "validation": [self.hashes[p] for p in val_paths]},
                           work)
         return step, {"train": train, "validation": val}
 
@@ -381,6 +424,8 @@ class _Pipeline:
                              "vbat_range": list(vrange) if vrange else None}
                     try:
                         verdict = analyse(monitor)
+                    except (SpecificationError, ModelValidationError):
+                        raise                    # bad options or a bad model: an error, never a verdict
                     except ReachError as exc:
                         entry.update({"verdict": "unknown", "reason": f"analysis stopped: {exc}",
                                       "time_s": time.perf_counter() - start, "symbolic_states": 0,
@@ -401,16 +446,7 @@ class _Pipeline:
             (folder / "actuator.json").write_text(json.dumps(actuator.to_dict(), indent=2) + "\n")
             (folder / "firmware-gains.json").write_text(json.dumps(firmware.to_dict(), indent=2) + "\n")
             (folder / "motors.json").write_text(json.dumps(motors.to_dict(), indent=2) + "\n")
-            run_dir = self.opts.out
-            common = (f"--actuator {run_dir / 'verify' / 'actuator.json'} --x0 {opts.x0} --period {opts.period}")
-            (folder / "commands.txt").write_text(
-                "# re-run the identified and refined verdicts from the saved models alone (add --monitor ... --json)\n"
-                f"quadid verify {run_dir / 'vehicle' / 'quadrotor-identified.json'} --rate-controller firmware-pid "
-                f"--gains {run_dir / 'verify' / 'firmware-gains.json'} --motors {run_dir / 'verify' / 'motors.json'} "
-                f"--x0 {opts.x0} --period {opts.period}\n"
-                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller {opts.nominal} {common}\n"
-                f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller "
-                f"{run_dir / 'vehicle' / 'quadrotor-identified.json'} --lag-aware {common}\n")
+            (folder / "commands.txt").write_text(verify_commands(opts.nominal, opts.x0, opts.period))
             return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
                     "as_flown": {"controller": "firmware-pid", "gains": firmware.to_dict(), "gains_source": gains_note,
                                  "model": "identified vehicle (rigid body): identified J, refined rotor map, lag",
@@ -423,8 +459,58 @@ class _Pipeline:
                     "actuator": actuator.to_dict(), "vbat_range": list(vbat)}
 
         options = {"x0": opts.x0, "monitors": list(opts.monitors), "period": opts.period,
-                   "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict()}
+                   "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict(),
+                   "commands": verify_commands(opts.nominal, opts.x0, opts.period)}
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
+
+
+def verify_commands(nominal: str, x0: str, period: float) -> str:
+    """``verify/commands.txt``: the identified and refined verdicts re-run from the saved files alone.
+
+    A bash script: it changes to the run folder it lies in, so the run folder
+    may be moved, and every word is quoted (:func:`shlex.join`), so no path or
+    option can break a command or run one of its own.
+    """
+    common = ["--x0", x0, "--period", repr(float(period))]
+    model = "conformance/pwa-refined.json"
+    lines = [["quadid", "verify", "vehicle/quadrotor-identified.json", "--rate-controller", "firmware-pid",
+              "--gains", "verify/firmware-gains.json", "--motors", "verify/motors.json", *common],
+             ["quadid", "verify", model, "--controller", str(Path(nominal).resolve()),
+              "--actuator", "verify/actuator.json", *common],
+             ["quadid", "verify", model, "--controller", "vehicle/quadrotor-identified.json", "--lag-aware",
+              "--actuator", "verify/actuator.json", *common]]
+    return ("# re-run the identified and refined verdicts from the saved models alone: bash verify/commands.txt "
+            "(add --monitor ... --json)\n"
+            'cd "$(dirname "$0")/.." || exit 1\n'
+            + "".join(shlex.join(line) + "\n" for line in lines))
+
+
+def check_options(opts: RunOptions) -> None:
+    """Refuse options the verify step would refuse, before any step runs.
+
+    Raises
+    ------
+    SpecificationError
+        On a malformed ``x0`` or monitor, a variable that is no state of the
+        rate loops, or a period that is not a multiple of the analyses' steps.
+    IdentError
+        On no logs, or a non-positive number of workers.
+    """
+    if not opts.logs:
+        raise IdentError("no flight logs given")
+    if opts.workers < 1:
+        raise IdentError(f"workers must be >= 1, got {opts.workers}")
+    states = set(RATE_STATES)
+    unknown = set(parse_intervals(opts.x0, "--x0")) - states
+    for text in opts.monitors:
+        monitor = parse_monitor(text, opts.period)
+        unknown |= set(getattr(monitor, "target", {})) - states
+    if unknown:
+        raise SpecificationError(f"unknown variable(s) {sorted(unknown)}; the states are {', '.join(RATE_STATES)}")
+    for what, step in (("the nominal analysis' step", TaylorZonotope().step), ("the rate model's dt", rates.RATE_DT)):
+        n = round(opts.period / step)
+        if n < 1 or not math.isclose(n * step, opts.period, rel_tol=1e-9):
+            raise SpecificationError(f"--period {opts.period:g} s is not a multiple of {what} ({step:g} s)")
 
 
 def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: None) -> dict[str, Any]:
@@ -442,15 +528,22 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     dict
         The run document (also written to ``<out>/run.json``).
     """
-    if not opts.logs:
-        raise IdentError("no flight logs given")
+    check_options(opts)
+    with RunStore(opts.out, resume=opts.resume) as store:
+        return _run(_Pipeline(opts, store, tick), tick)
+
+
+def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
+    """Every step, run.json and the report, while the run folder is locked."""
+    opts = pipe.opts
+    for stale in ("run.json", "report.html"):      # a run cut short leaves no document of an earlier one
+        (opts.out / stale).unlink(missing_ok=True)
     started = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     t0 = time.perf_counter()
-    pipe = _Pipeline(opts, tick)
     base = pipe.rotor()
-    ingest, works = pipe.ingest(base)
-    vehicle = pipe.vehicle(base, ingest, works)
-    rates_step, data = pipe.rate_model(vehicle)
+    ingest = pipe.ingest(base)
+    vehicle = pipe.vehicle(base, ingest)
+    rates_step, data = pipe.rate_model(ingest, vehicle)
     conf = pipe.conformance(rates_step, data)
     verify = pipe.verify(vehicle, conf)
     tick("report")
@@ -471,12 +564,14 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     }
     doc["run"]["analysis_s"] = time.perf_counter() - t0
     report_start = time.perf_counter()
-    _report(doc, opts.out, list(pipe.logs.values()))
+    _report(doc, opts.out)
     doc["steps"].append({"name": "report", "folder": ".", "seconds": time.perf_counter() - report_start,
                          "reused": False})
     doc["run"]["total_s"] = time.perf_counter() - t0
     doc["report"] = "report.html"
-    (opts.out / "run.json").write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    partial = opts.out / ".run.json.partial"
+    partial.write_text(json.dumps(doc, indent=2, default=str) + "\n")
+    partial.replace(opts.out / "run.json")
     return doc
 
 
@@ -484,14 +579,10 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> None:
-    """Render ``report.html`` from a run document (figures are in the step folders) and its logs."""
+def _report(doc: dict[str, Any], out: Path) -> None:
+    """Render ``report.html`` from a run document; every figure it shows was written by its step (and checked
+    on ``--resume`` against the step's record of its files)."""
     logs = [entry for entry in (w.get("summary") for w in doc["logs"]) if entry]
-    mass = doc["vehicle"]["mass_kg"]
-    fig = out / "vehicle" / "flight-thrust.png"
-    if not fig.exists():
-        plot_flight_thrust(flights, load_model(out / "vehicle" / "rotor-refined.json"),
-                           mass, fig)
     r, v, c = doc["rates"], doc["vehicle"], doc["conformance"]
     sections = [
         {"title": "Rotor map",
@@ -503,7 +594,8 @@ def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> Non
                                f"[{g['ci95'][0]:.4f}, {g['ci95'][1]:.4f}]"]
                               for i, g in enumerate(v["thrust_gains"])]}],
          "images": ([{"src": f"rotor/{doc['rotor']['plot']}", "alt": "thrust-stand fit"}] if doc["rotor"]["plot"]
-                    else []) + [{"src": "vehicle/flight-thrust.png", "alt": "in-flight thrust fit and residuals"}]},
+                    else []) + [{"src": f"vehicle/{doc['vehicle']['thrust_plot']}",
+                                 "alt": "in-flight thrust fit and residuals"}]},
         *vehicle_sections(doc),
         {"title": "PWA rate model",
          "text": f"{r['modes']} mode(s), {r['parameter_sets']} parameter set(s); regressors "
