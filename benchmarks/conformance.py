@@ -27,7 +27,8 @@ import numpy as np
 from ident.modelio import load_model
 from ident.pwa.model import PWAModel
 from ident.pwa.examples import excited_flights, gain_slab_model
-from ident.pwa.rates import rate_data, rate_design
+from ident.pwa.rates import nominal_vehicle, rate_data, rate_design
+from ident.vehicle.sim import CF21_NOMINAL
 from ident.logs.readers import read_log
 from reach.conformance import check_conformance
 
@@ -56,13 +57,14 @@ def cases():
     logs = sorted((ROOT / "logs").glob("cf21-*.usd"))
     sim = ROOT / "models" / "pwa-rates-sim.json"
     if logs and sim.is_file():
-        data = rate_design(rate_data([read_log(p) for p in logs], time_constant=0.03))
+        data = rate_design(rate_data([read_log(p) for p in logs], nominal_vehicle(CF21_NOMINAL, 0.03)))
         for h in (10, 50):
             yield "logs/sim", load_model(sim), data, h
     nb = ROOT.parent / "shared" / "data" / "flights" / "nanobench"
     nbm = ROOT / "models" / "pwa-rates-nanobench.json"
     if nb.is_dir() and nbm.is_file():
-        data = rate_design(rate_data([read_log(p) for p in sorted(nb.glob("*.csv"))], time_constant=0.03))
+        data = rate_design(rate_data([read_log(p) for p in sorted(nb.glob("*.csv"))],
+                                         nominal_vehicle(CF21_NOMINAL, 0.03)))
         for h in (10, 50):
             yield "nanobench", load_model(nbm), data, h
 

@@ -58,6 +58,8 @@ from ident.pwa.fit import identify_pwa
 from ident.pwa.model import PWAModel
 from ident.pwa.rates import BODY_VELOCITY, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
 from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
+from ident.rotor.map import published_map
+from ident.vehicle.description import VehicleDescription
 from ident.vehicle.quadrotor import QuadrotorParams, quaternion_to_rotation
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights" / "nanodrone"
@@ -68,37 +70,54 @@ PAPER_BEST_50 = 0.677
 #: The benchmark's constants (``PhysQuadModel``): thrust ``Kt omega^2`` [N], arm 0.0353 m along x and y,
 #: reaction torque ``Kc omega^2`` [N m], mass 0.045 kg, J = diag(2.3951e-5, 2.3951e-5, 3.2347e-6).
 KT, KC = 3.72e-8, 7.74e-12
-BENCHMARK_VEHICLE = QuadrotorParams(
+BENCHMARK_SOURCE = "cited: idsia-robotics/nanodrone-sysid-benchmark models/models.py (PhysQuadModel, main())"
+BENCHMARK_PARAMS = QuadrotorParams(
     name="crazyflie21-brushless-nanodrone-benchmark", m=0.045, g=9.81, Jx=2.3951e-5, Jy=2.3951e-5, Jz=3.2347e-6,
-    arm=0.0353 * np.sqrt(2.0), config="X", yaw_torque_coeff=KC / KT,
-    sources={"all": "cited: idsia-robotics/nanodrone-sysid-benchmark models/models.py (PhysQuadModel, main())"})
+    arm=0.0353 * np.sqrt(2.0), config="X", yaw_torque_coeff=KC / KT, sources={"all": BENCHMARK_SOURCE})
+#: The vehicle whose torque path gives the torques: the benchmark's thrust and reaction constants, the
+#: Crazyflie layout; the rotor map only shapes the motor command for the speed models of the torque path.
+BENCHMARK_VEHICLE = VehicleDescription(
+    name=BENCHMARK_PARAMS.name, mass=BENCHMARK_PARAMS.m, arm=BENCHMARK_PARAMS.arm, rotor_diameter=0.055,
+    yaw_torque_coeff=KC / KT, thrust_coefficient=KT, rotor_map=published_map("firmware_cf21_legacy"),
+    sources={"thrust_coefficient": BENCHMARK_SOURCE, "yaw_torque_coeff": BENCHMARK_SOURCE, "mass": BENCHMARK_SOURCE,
+             "arm": BENCHMARK_SOURCE, "rotor_diameter": "assumed: 55 mm (Crazyflie 2.1 Brushless propellers)",
+             "rotor_map": "published: firmware_cf21_legacy (shape of the command only)"})
 DT = 0.01
 REGRESSORS = RATE_REGRESSORS + BODY_VELOCITY
 
 
 @dataclass(frozen=True)
 class Flight:
-    """One flight's rows: regressors (rates, torques, body velocity), next rates, attitude and thrust per row."""
+    """One flight's rows: regressors (rates, torques, body velocity), next rates, attitude, thrust, usable rows."""
 
     name: str
     X: np.ndarray
     Y: np.ndarray
     quat: np.ndarray
     thrust: np.ndarray
+    usable: np.ndarray
 
 
-def load(path: Path) -> Flight:
-    """A benchmark flight at 100 Hz, every row kept (the benchmark drops none)."""
+def load(path: Path, vehicle: VehicleDescription = BENCHMARK_VEHICLE) -> Flight:
+    """A benchmark flight at 100 Hz, every row kept (the benchmark drops none); the quality mask for fits."""
     log = read_log(path)
-    data = rate_data([log], dt=DT, params=BENCHMARK_VEHICLE, torque_source="rotor-speed", thrust_coeff=KT)
-    X, Y, _ = rate_design(data, (*REGRESSORS, "F"), RATE_OUTPUTS, min_thrust_ratio=0.0, params=BENCHMARK_VEHICLE)
+    data = rate_data([log], vehicle, dt=DT, torque_source="rotor-speed")
+    X, Y, _ = rate_design(data, (*REGRESSORS, "F"), RATE_OUTPUTS, usable_only=False)
+    usable = data.frame["usable"].to_numpy()
     quat = log.to_frame(1.0 / DT, columns=["quat_w", "quat_x", "quat_y", "quat_z"]).to_numpy()[: len(X)]
-    return Flight(path.stem, X[:, :-1], Y, quat / np.linalg.norm(quat, axis=1, keepdims=True), X[:, -1])
+    return Flight(path.stem, X[:, :-1], Y, quat / np.linalg.norm(quat, axis=1, keepdims=True), X[:, -1],
+                  usable[:-1] & usable[1:])
 
 
-def _stack(flights: list[Flight]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return (np.vstack([f.X for f in flights]), np.vstack([f.Y for f in flights]),
-            np.concatenate([np.full(len(f.X), i) for i, f in enumerate(flights)]))
+def _stack(flights: list[Flight], usable_only: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of several flights and their segment ids (with ``usable_only``, the usable stretches only)."""
+    X, Y = np.vstack([f.X for f in flights]), np.vstack([f.Y for f in flights])
+    flight = np.concatenate([np.full(len(f.X), i) for i, f in enumerate(flights)])
+    if not usable_only:
+        return X, Y, flight
+    keep = np.concatenate([f.usable for f in flights])
+    seg = np.cumsum(np.r_[True, (flight[1:] != flight[:-1]) | (keep[1:] != keep[:-1])])
+    return X[keep], Y[keep], seg[keep]
 
 
 @dataclass(frozen=True)
@@ -107,8 +126,8 @@ class Translation:
 
     thrust_scale: float
     drag: np.ndarray
-    mass: float = BENCHMARK_VEHICLE.m
-    g: float = BENCHMARK_VEHICLE.g
+    mass: float = BENCHMARK_PARAMS.m
+    g: float = BENCHMARK_PARAMS.g
 
     def gravity(self, quat: np.ndarray) -> np.ndarray:
         return np.einsum("nij,i->nj", quaternion_to_rotation(quat), np.array([0.0, 0.0, self.g]))
@@ -120,15 +139,17 @@ class Translation:
 
 
 def fit_translation(flights: list[Flight]) -> Translation:
-    """Thrust scale and linear drag per axis by least squares on the measured body-frame velocity changes."""
+    """Thrust scale and linear drag per axis by least squares on the measured body-frame velocity changes
+    (the usable rows)."""
     rows_a, rows_v, rows_f = [], [], []
     probe = Translation(0.0, np.zeros(3))
     for f in flights:
+        keep = f.usable[:-1]
         w, v = f.X[:-1, :3], f.X[:-1, 6:9]
         rest = (f.X[1:, 6:9] - v) / DT - probe.acceleration(w, v, f.quat[:-1], f.thrust[:-1])
-        rows_a.append(rest)
-        rows_v.append(v)
-        rows_f.append(f.thrust[:-1])
+        rows_a.append(rest[keep])
+        rows_v.append(v[keep])
+        rows_f.append(f.thrust[:-1][keep])
     a, v, F = np.vstack(rows_a), np.vstack(rows_v), np.concatenate(rows_f)
     kd = np.array([-np.linalg.lstsq(v[:, [i]], a[:, i], rcond=None)[0][0] for i in range(2)])
     sz, kz = np.linalg.lstsq(np.c_[-F / probe.mass, -v[:, 2]], a[:, 2], rcond=None)[0]
@@ -181,7 +202,7 @@ def fit_quadid(train: list[Flight], validate: list[Flight], translation: Transla
                max_modes: int, log=print) -> tuple[FullState, int]:
     """Clustering, physical refinement for 50 steps; the number of modes is the fewest whose validation score
     (the largest of the error ratios to the constant predictor at 1, 10, 50 steps) is within 5 % of the best."""
-    X, Y, seg = _stack(train)
+    X, Y, seg = _stack(train, usable_only=True)
     const = _constant_errors(validate)
     fits = {}
     for k in range(1, max_modes + 1):
@@ -209,19 +230,19 @@ def _constant_errors(flights: list[Flight]) -> np.ndarray:
 
 
 def benchmark(train_paths: list[Path], test_paths: list[Path], validate_paths: list[Path], max_modes: int = 2,
-              bounds: PhysicalBounds = PhysicalBounds(tuple(BENCHMARK_VEHICLE.J.tolist())), log=print) -> dict:
+              bounds: PhysicalBounds = PhysicalBounds(tuple(BENCHMARK_PARAMS.J.tolist())), log=print) -> dict:
     """The benchmark's table: every model's angular-velocity error at 1, 10, 50 steps and its ratio to constant."""
     train = [load(p) for p in train_paths]
     validate = [load(p) for p in validate_paths]
     test = [load(p) for p in test_paths]
     translation = fit_translation(train)
     log(f"translation: thrust scale {translation.thrust_scale:.3f}, drag {np.round(translation.drag, 3).tolist()} 1/s")
-    X, Y, seg = _stack(train)
+    X, Y, seg = _stack(train, usable_only=True)
     base_regs = RATE_REGRESSORS
     Xt, Yt, segt = _stack(test)
     arx = fit_arx(X[:, :6], Y, base_regs, RATE_OUTPUTS, DT)
     table = horizon_table({"constant": ConstantRates(base_regs), "arx": arx,
-                           "physics": PhysicsRates(BENCHMARK_VEHICLE, base_regs, DT)},
+                           "physics": PhysicsRates(BENCHMARK_PARAMS, base_regs, DT)},
                           Xt[:, :6], Yt, baseline="constant", segments=segt, max_windows=10**7)
     sim, k = fit_quadid(train, validate, translation, bounds, max_modes, log)
     ours = _full_state_errors(sim, test)
@@ -257,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         validate, train = train[-1:], train[:-1]
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
     log(f"train {[p.stem for p in train]}, validate {[p.stem for p in validate]}, test {[p.stem for p in test]}")
-    bounds = PhysicalBounds(tuple(BENCHMARK_VEHICLE.J.tolist()), tuple(args.j_ratio), tuple(args.damping))
+    bounds = PhysicalBounds(tuple(BENCHMARK_PARAMS.J.tolist()), tuple(args.j_ratio), tuple(args.damping))
     doc = benchmark(train, test, validate, args.max_modes, bounds, log)
     if args.json:
         print(json.dumps(doc))

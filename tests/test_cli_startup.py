@@ -38,7 +38,7 @@ def test_help_imports_no_numerical_library(argv: list[str]) -> None:
 
 
 def test_parser_choices_match_the_registries() -> None:
-    from ident.pwa.rates import MOTOR_TIME_CONSTANT, TORQUE_SOURCES
+    from ident.pwa.rates import TORQUE_SOURCES
     from ident.rotor.families import FAMILIES, PUBLISHED
     from ident.vehicle.scenarios import SCENARIOS
     from ident.vehicle.sim import CONTROLLERS
@@ -48,7 +48,6 @@ def test_parser_choices_match_the_registries() -> None:
     assert names.PUBLISHED_MAPS == tuple(PUBLISHED)
     assert names.FLIGHT_SCENARIOS == tuple(SCENARIOS)
     assert names.SIM_CONTROLLERS == CONTROLLERS
-    assert names.RATES_ROTOR_LAG_S == MOTOR_TIME_CONSTANT
     assert names.RATES_TORQUE_SOURCES == TORQUE_SOURCES
 
 

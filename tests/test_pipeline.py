@@ -102,7 +102,8 @@ def test_rate_model_beats_the_baselines_and_conforms(doc: dict) -> None:
     errors = rates_doc["errors"]
     assert rates_doc["errors_on"] == "validation" and errors["horizons"] == [1, 10, 50]
     models = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
-    assert set(models) == {"constant", "arx", "physics", "quadid"} and np.allclose(models["constant"], 1.0)
+    assert set(models) == {"constant", "arx", "physics", "physics_disturbance", "quadid"}
+    assert np.allclose(models["constant"], 1.0)
     # better than "the rates stay constant" at every horizon, and than the physics model (the linearised
     # hover model with the identified inertias plus the gyroscopic coupling)
     assert np.all(models["quadid"] < 1.0) and np.all(models["quadid"] < models["physics"])
@@ -120,10 +121,9 @@ def test_conformance_holds_on_a_held_back_flight(run_dir: Path, tmp_path: Path) 
     flight = simulate_flight("rate-steps", vehicle, seed=11, duration=8.0)
     path = write_flight(flight, tmp_path / "held-back.usd", "usd", variables="ident")[0]
     refined = load_model(run_dir / "conformance" / "pwa-refined.json")
-    params = load_model(run_dir / "vehicle" / "quadrotor-identified.json")
-    rotor = load_model(run_dir / "vehicle" / "rotor-refined.json")
-    lag = json.loads((run_dir / "run.json").read_text())["vehicle"]["actuator_time_constant_s"]
-    data = rates.design([read_log(path)], rotor, params, lag)
+    vehicle = load_model(run_dir / "vehicle" / "vehicle.json")
+    delay = json.loads((run_dir / "run.json").read_text())["rates"]["torque_delay_s"]
+    data = rates.design([read_log(path)], vehicle, torque_delay=delay)
     result = check_conformance(refined, data.X, data.Y, data.segment, horizon=rates.HORIZON)
     assert result.samples > 300
     assert result.worst_margin_before >= 0.0, result.to_dict()

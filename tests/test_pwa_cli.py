@@ -63,9 +63,13 @@ def test_fit_pwa_rates_preset(repo_root, tmp_path, capsys):
     assert len(doc["modes"][0]["theta"]) == 3
     # every prediction error next to the baselines, as ratios to the constant predictor
     pred = doc["prediction"]
-    assert pred["horizons"] == [1, 10, 50] and set(pred["models"]) == {"constant", "arx", "physics", "pwa"}
+    assert pred["horizons"] == [1, 10, 50]
+    assert set(pred["models"]) == {"constant", "arx", "physics", "physics_disturbance", "pwa"}
     assert pred["models"]["constant"]["ratio_to_constant"] == [1.0, 1.0, 1.0]
     assert len(doc["mode_physics"]) == 1 and "spectral_radius" in doc["mode_physics"][0]
+    # the vehicle identified on the log itself (the simulated CF2.1), its J and gyro delay plausible
+    assert doc["vehicle"]["reference_J_from"] == "identified" and abs(doc["vehicle"]["torque_delay_s"]) < 0.01
+    assert all(0.5 < j / j0 < 2.0 for j, j0 in zip(doc["vehicle"]["reference_J"], (16.57e-6, 16.66e-6, 29.26e-6)))
 
 
 def test_fit_pwa_rates_refined_on_held_back_flight(repo_root, capsys):

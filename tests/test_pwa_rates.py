@@ -8,19 +8,12 @@ import pytest
 from ident.metrics import multistep_error
 from ident.pwa.baselines import PhysicsRates
 from ident.pwa.fit import identify_pwa
-from ident.pwa.rates import (
-    RATE_OUTPUTS,
-    RATE_REGRESSORS,
-    check_rotor_speeds,
-    lagged_design,
-    rate_data,
-    rate_design,
-    torque_from_rotor_speeds,
-    wrench_from_pwm,
-)
-from ident.vehicle.quadrotor import allocation_matrix
+from ident.pwa.rates import RATE_OUTPUTS, RATE_REGRESSORS, lagged_design, nominal_vehicle, rate_data, rate_design, \
+    rate_frame
 from ident.logs.readers import read_log
 from ident.vehicle.sim import CF21_NOMINAL, load_truth
+
+SIM_VEHICLE = nominal_vehicle(CF21_NOMINAL, 0.03)
 
 import pandas as pd
 
@@ -42,23 +35,32 @@ def test_lagged_design_rows_and_segments():
 
 
 def test_torque_signs_match_rigid_body(sample_logs):
-    """tau from the PWMs (FRD mixer, rotor lag) matches J w' + w x J w of the true motion."""
+    """The torque path's torques (FRD mixer, rotor lag) match J w' + w x J w of the true motion, sample for sample."""
     doc, truth = load_truth(sample_logs[0])
     J = np.array([doc["vehicle"]["params"][k] for k in ("Jx", "Jy", "Jz")])
+    frame = rate_frame(read_log(sample_logs[0]), SIM_VEHICLE)
     t = truth["t"].to_numpy()
     w = truth[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(dtype=float)
-    dw = np.gradient(w, t, axis=0)
-    tau_body = dw * J + np.cross(w, w * J)
-    pwm = truth[["pwm_1", "pwm_2", "pwm_3", "pwm_4"]].to_numpy(dtype=float)
-    dt = float(np.median(np.diff(t)))
-    est = wrench_from_pwm(pwm, truth["vbat"].to_numpy(dtype=float), time_constant=0.03, dt=dt)
-    for axis in range(2):  # roll and pitch are well excited by the chirp
-        r = np.corrcoef(tau_body[:, axis], est[:, 1 + axis])[0, 1]
+    # the true rates' mean slope over each 10 ms interval, against the interval's mean torque
+    at = lambda tt: np.column_stack([np.interp(tt, t, w[:, i]) for i in range(3)])  # noqa: E731
+    t0 = frame["t"].to_numpy()[:-1] + t[0]
+    w0, w1 = at(t0), at(t0 + 0.01)
+    tau_body = (w1 - w0) / 0.01 * J + np.cross(w0, w0 * J)
+    for axis, name in enumerate(("tau_phi", "tau_theta")):  # roll and pitch are well excited by the chirp
+        r = np.corrcoef(tau_body[:, axis], frame[name].to_numpy()[:-1])[0, 1]
         assert r > 0.8, (axis, r)
 
 
+def test_torque_delay_moves_the_torques_by_whole_steps(sample_logs):
+    """A delay of one model step gives each interval the torque of the one before (rates unchanged)."""
+    log = read_log(sample_logs[0])
+    now, later = rate_frame(log, SIM_VEHICLE), rate_frame(log, SIM_VEHICLE, torque_delay=0.01)
+    assert np.allclose(later["tau_phi"].to_numpy()[1:], now["tau_phi"].to_numpy()[:-1])
+    assert np.array_equal(later["p"], now["p"])
+
+
 def test_identified_rate_model_beats_physics_model(sample_logs):
-    train, val = rate_data([read_log(sample_logs[0])]), rate_data([read_log(sample_logs[1])])
+    train, val = (rate_data([read_log(p)], SIM_VEHICLE) for p in sample_logs)
     X, Y, _ = rate_design(train)
     Xv, Yv, segv = rate_design(val)
     assert X.shape[1] == len(RATE_REGRESSORS) and Y.shape[1] == len(RATE_OUTPUTS)
@@ -76,34 +78,8 @@ def test_identified_rate_model_beats_physics_model(sample_logs):
 
 def test_nanobench_rates(shared_data):
     log = read_log(shared_data / "flights" / "nanobench" / "B3_figure8_slow_rep1.csv")
-    X, Y, seg = rate_design(rate_data([log]))
+    X, Y, seg = rate_design(rate_data([log], SIM_VEHICLE))
     assert X.shape[0] > 1500  # airborne rows only, at 100 Hz
     assert np.abs(X[:, :3]).max() < 5.0  # no ground contact / landing spikes
     fit = identify_pwa(X, Y, n_modes=1, regressors=RATE_REGRESSORS, outputs=RATE_OUTPUTS, dt=0.01)
     assert np.all(fit.train_fit_pct > 50)
-
-
-def test_rotor_speed_torques_follow_the_mixer():
-    """Speeding up M1 (front right) and M3 (back left) alone: no roll, no pitch, yaw clockwise (FRD +)."""
-    omega = np.full((1, 4), 2000.0)
-    base = torque_from_rotor_speeds(omega, CF21_NOMINAL, 2e-8)[0]
-    assert base[0] == pytest.approx(4 * 2e-8 * 2000.0**2) and np.allclose(base[1:], 0.0, atol=1e-12)
-    up = torque_from_rotor_speeds(np.array([[2100.0, 2000.0, 2100.0, 2000.0]]), CF21_NOMINAL, 2e-8)[0]
-    dF = 2e-8 * (2100.0**2 - 2000.0**2)
-    assert np.allclose(up, base + allocation_matrix(CF21_NOMINAL) @ np.array([dF, 0.0, dF, 0.0]))
-    assert up[1] == pytest.approx(0.0, abs=1e-12) and up[2] == pytest.approx(0.0, abs=1e-12) and up[3] > 0
-
-
-def test_rotor_speed_check_repairs_spikes_and_rejects_a_dead_channel():
-    rng = np.random.default_rng(0)
-    omega = 2000.0 + 20.0 * rng.standard_normal((1000, 4))
-    omega[:50] = 0.0                      # on the ground: every rotor still, nothing wrong
-    spiky = omega.copy()
-    spiky[500, 3] = 6e6
-    check = check_rotor_speeds(spiky)
-    assert check.usable and check.omega[500, 3] == pytest.approx(np.mean(omega[[499, 501], 3]))
-    assert "omega_4: 1 implausible" in check.message
-    dead = omega.copy()
-    dead[100:400, 0] = 0.0                # rpm.m1 reading zero while the vehicle flies (jana24/27/30)
-    check = check_rotor_speeds(dead)
-    assert not check.usable and check.bad_fraction[0] > 0.3 and np.all(check.bad_fraction[1:] == 0)

@@ -92,3 +92,20 @@ def test_the_earlier_jana_flight_and_nanobench_b6(shared_data):
     assert kinds[("saturated", "pwm_4")].fraction > 0.9
     assert ("ground_effect", "pos_d") in kinds and ("low_battery", "vbat") in kinds
     assert q.usable.mean() < 0.01
+
+
+def test_a_rotor_speed_spike_costs_its_rows_and_many_spikes_the_channel():
+    frame, stamps = _frame()
+    clean = frame[frame.index >= 1e9].copy()
+    clean["vbat"] = np.linspace(3.9, 3.6, len(clean))
+    clean["omega_1"] = clean["omega_2"]
+    clean["pwm_4"] = clean["pwm_3"]
+    clean["pos_d"] = -0.6
+    clean.iloc[2000, clean.columns.get_loc("omega_4")] = 6e6   # one eRPM reading of a nano-drone flight
+    q = check_quality(clean, rate_hz=RATE, rotor_diameter=CF2_ROTOR_DIAMETER)
+    spike = next(f for f in q.findings if f.kind == "spike")
+    assert spike.channel == "omega_4" and spike.spans[0][0] == pytest.approx(4.0, abs=0.003)
+    assert not q.usable[1995:2006].any() and q.usable[:1980].all() and not q.bad_channels
+    clean.iloc[::50, clean.columns.get_loc("omega_4")] = 1e5     # 2 % of the rows: a broken channel
+    q = check_quality(clean, rate_hz=RATE, rotor_diameter=CF2_ROTOR_DIAMETER)
+    assert q.bad_channels == {"omega_4"} and q.usable.all()

@@ -6,12 +6,16 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from dataclasses import replace
+from pathlib import Path
+
 from ident.logs.readers import read_log
 from ident.pwa.rates import RATE_REGRESSORS, rate_frame
-from ident.rotor.map import published_map
+from ident.vehicle.description import load_vehicle
 from ident.vehicle.sim import CF21_NOMINAL
 from quadid.pipeline import rates
 
+REPO = Path(__file__).resolve().parents[1]
 JANA_TRAIN = ("jana00", "jana02", "jana05")
 JANA_HELD = "jana11"
 
@@ -31,48 +35,69 @@ def test_nanodrone_preset_reads_rates_rotor_speeds_and_pose(shared_data):
     assert frame["vel_e"].iloc[1000] == pytest.approx(-raw["vy"].iloc[1000])
 
 
-def test_torques_from_rotor_speeds_where_the_rpm_deck_works_else_from_pwm(shared_data):
+@pytest.fixture(scope="module")
+def jana_vehicle(shared_data):
+    """The jana vehicle identified on the training flights, as ``quadid fit pwa --preset rates`` does."""
     usd = shared_data / "flights" / "usd"
-    good = rate_frame(read_log(usd / "jana00"))
-    assert good.attrs["torque_source"] == "rotor-speed" and good.attrs["note"] == ""
+    logs = [read_log(usd / n) for n in JANA_TRAIN]
+    return rates.rate_vehicle(logs, load_vehicle(str(REPO / "models" / "vehicle-cf21-jana.json")), CF21_NOMINAL)
+
+
+def test_torques_from_the_identified_torque_path(shared_data, jana_vehicle):
+    usd = shared_data / "flights" / "usd"
+    vehicle = jana_vehicle.description
+    # the identified thrust coefficient (1.9-2.0e-8 on these flights), not a thrust stand's
+    assert vehicle.thrust_coefficient == pytest.approx(1.95e-8, rel=0.05)
+    good = rate_frame(read_log(usd / "jana00"), vehicle)
+    assert good.attrs["torque_source"] == "rotor-speed"
     assert {"u", "v", "w"} <= set(good.columns)          # velocity and attitude are logged
     # hover: the rotor-speed thrust carries the 34.7 g vehicle
-    assert np.median(good["F"]) / 9.80665 == pytest.approx(0.0347, rel=0.05)
-    broken = rate_frame(read_log(usd / "jana24"), rotor=published_map("firmware_cf21_legacy"))
-    assert broken.attrs["torque_source"] == "pwm"
-    assert "omega_1" in broken.attrs["note"] and "PWM" in broken.attrs["note"]
-    assert "vbat constant at 3.700 V" in broken.attrs["note"]     # the other input of the PWM path is broken too
+    assert np.median(good["F"][good["usable"]]) / 9.80665 == pytest.approx(0.0347, rel=0.05)
+    doubled = rate_frame(read_log(usd / "jana00"), replace(vehicle, thrust_coefficient=2 * vehicle.thrust_coefficient))
+    assert np.allclose(doubled["tau_phi"], 2 * good["tau_phi"])
+    broken = rate_frame(read_log(usd / "jana24"), vehicle)
+    # rpm.m1 reads zero a fifth of the time: motor 1 from its PWM through its speed model, the others measured
+    assert broken.attrs["torque_source"] == "rotor-speed (motor 1 from its PWM through the speed model)"
+    assert "omega_1 reads zero" in broken.attrs["note"] and "vbat stuck at 3.7" in broken.attrs["note"]
+    assert rate_frame(read_log(usd / "jana24"), vehicle, torque_source="pwm").attrs["torque_source"] == "pwm"
+    # the delay the band-limited inertia fits measure: the gyro's filter and the thrust's build-up, a few ms
+    assert 0.002 <= jana_vehicle.torque_delay <= 0.01
 
 
 @pytest.fixture(scope="module")
-def jana(shared_data):
+def jana(shared_data, jana_vehicle):
     usd = shared_data / "flights" / "usd"
     logs = [read_log(usd / n) for n in (*JANA_TRAIN, JANA_HELD)]
     regressors = rates.regressors_for(logs)
-    rotor = published_map("firmware_cf21_legacy")
-    train = rates.RateDesign.stack([rates.design([g], rotor, CF21_NOMINAL, 0.075, i, regressors)
+    v = jana_vehicle
+    train = rates.RateDesign.stack([rates.design([g], v.description, i, regressors, torque_delay=v.torque_delay)
                                     for i, g in enumerate(logs[:-1])])
-    held = rates.design(logs[-1:], rotor, CF21_NOMINAL, 0.075, 10, regressors)
-    fit = rates.fit_rates(train, held, CF21_NOMINAL.J, options=rates.RateOptions(max_modes=1))
-    return train, held, fit
+    held = rates.design(logs[-1:], v.description, 10, regressors, torque_delay=v.torque_delay)
+    fit = rates.fit_rates(train, held, v.J, options=rates.RateOptions(max_modes=1))
+    return train, held, fit, v
 
 
 def test_held_back_jana_flight_beats_every_baseline(jana):
-    train, held, fit = jana
+    train, held, fit, vehicle = jana
     assert fit.model.regressors[: len(RATE_REGRESSORS)] == RATE_REGRESSORS
-    errors = rates.prediction_errors(fit, train, held, fit.refined.X_val, CF21_NOMINAL)
+    errors = rates.prediction_errors(fit, train, held, fit.refined.X_val, vehicle.params)
     ratio = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
     # issue 12: at most 1.0x the constant predictor at 10 and 50 steps on the held-back flight (here
-    # 0.85 / 0.68 / 0.74 at 1 / 10 / 50 steps); the one-step target of 0.75x is not reached
+    # about 0.85 / 0.66 / 0.76 at 1 / 10 / 50 steps); the one-step target of 0.75x is not reached
     assert ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9 and ratio["quadid"][0] < 0.9
-    # the baselines the issue names: ARX on the same regressors and physics both lose to "constant" at 50 steps
+    assert errors["targets"]["1"]["at_most"] == 0.75 and errors["targets"]["50"]["met"]
+    # the baselines the issue names: ARX on the same regressors and physics (identified vehicle) both lose to
+    # "constant" at 50 steps; the disturbance state helps the physics at every horizon (here 5.7 -> 1.2 at one
+    # step, 33 -> 15 at 50) but does not make it a predictor: the constrained, refined modes do the rest
     assert ratio["arx"][2] > 1.5 and ratio["physics"][2] > 10.0
+    assert np.all(ratio["physics_disturbance"] < ratio["physics"]) and ratio["physics_disturbance"][0] < 2.0
+    assert np.all(ratio["quadid"] < ratio["physics_disturbance"])
     for mode in rates.physics_summary(fit):
         assert mode["stable"] and mode["torque_sign_ok"]
 
 
 def test_conformance_covers_the_held_back_jana_flight(jana):
-    train, held, fit = jana
+    train, held, fit, _ = jana
     window = fit.selection["observer_window"]
     result = rates.held_back_conformance(fit.model, train, held, window, 10)
     assert result.samples + result.unchecked == held.X.shape[0]

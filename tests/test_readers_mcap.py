@@ -286,19 +286,20 @@ def test_damaged_schema_text_is_an_issue_and_silent(tmp_path: Path, capfd: pytes
 
 def test_simulated_flight_fits_like_the_usd_log(tmp_path: Path) -> None:
     from ident.pwa.fit import identify_pwa
-    from ident.pwa.rates import rate_data, rate_design
-    from ident.vehicle.sim import simulate_flight, write_flight
+    from ident.pwa.rates import nominal_vehicle, rate_data, rate_design
+    from ident.vehicle.sim import CF21_NOMINAL, simulate_flight, write_flight
 
     flight = simulate_flight("rate-steps", seed=3, duration=6.0)
     usd, mcap = tmp_path / "flight.usd", tmp_path / "flight.mcap"
     write_flight(flight, usd)
     write_mcap(mcap, flight_channels(flight.log))
     logs = [read_log(usd), read_log(mcap, log_vars=flight_log_vars())]
-    frames = [rate_data([lg], torque_source="pwm").frame for lg in logs]   # the MCAP copy has no rotor speeds
+    vehicle = nominal_vehicle(CF21_NOMINAL, 0.03)
+    frames = [rate_data([lg], vehicle, torque_source="pwm").frame for lg in logs]   # the MCAP copy has no rotor speeds
     assert len(frames[0]) == len(frames[1]) > 400
     for col in ("p", "q", "r", "tau_phi", "tau_theta", "tau_psi", "F", "vbat"):
         assert np.allclose(frames[0][col], frames[1][col], rtol=1e-6, atol=1e-9), col
-    fits = [identify_pwa(*rate_design(rate_data([lg], torque_source="pwm"))[:2], n_modes=2, random_state=0)
+    fits = [identify_pwa(*rate_design(rate_data([lg], vehicle, torque_source="pwm"))[:2], n_modes=2, random_state=0)
             for lg in logs]
     assert fits[0].n_modes == fits[1].n_modes == 2
     for m0, m1 in zip(fits[0].model.modes, fits[1].model.modes):
@@ -310,7 +311,9 @@ def test_quadid_fit_reads_an_mcap_flight_with_log_vars(tmp_path: Path, capsys) -
     """From the command line: `quadid fit pwa X.mcap --log-vars ...` fits like the uSD copy."""
     import json
 
-    from ident.vehicle.sim import simulate_flight, write_flight
+    from ident.modelio import save_model
+    from ident.pwa.rates import nominal_vehicle
+    from ident.vehicle.sim import CF21_NOMINAL, simulate_flight, write_flight
     from quadid.cli import main
 
     flight = simulate_flight("rate-steps", seed=3, duration=6.0)
@@ -318,10 +321,12 @@ def test_quadid_fit_reads_an_mcap_flight_with_log_vars(tmp_path: Path, capsys) -
     write_flight(flight, usd)
     write_mcap(mcap, flight_channels(flight.log))
     names = ",".join(flight_log_vars()["/cf1/motors"])
+    # one complete vehicle for both copies (identified on each, the uSD copy's rotor speeds would tell more)
+    vehicle = save_model(nominal_vehicle(CF21_NOMINAL, 0.03), tmp_path / "vehicle.json")
     docs = []
     for path, extra in ((usd, []), (mcap, ["--log-vars", f"/cf1/motors={names}"])):
         assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "1", "--torques", "pwm", "--json",
-                     *extra]) == 0
+                     "--vehicle", str(vehicle), "--torque-delay", "0", *extra]) == 0
         docs.append(json.loads(capsys.readouterr().out))
     assert np.allclose(docs[0]["modes"][0]["theta"], docs[1]["modes"][0]["theta"], rtol=1e-4, atol=1e-6)
     assert main(["fit", "pwa", str(mcap), "--preset", "rates", "--json"]) == 1   # no motor names: clear error

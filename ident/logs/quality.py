@@ -16,9 +16,9 @@ time stamps of the streams it was built from, and returns
 * the rows usable for fits: airborne (every PWM above
   :data:`MIN_PWM_FRACTION` of full scale and, when the ground is known, the
   vehicle above it), out of ground effect, no motor saturated, no time gap,
-  no rotor-speed dropout;
+  no rotor-speed dropout or spike;
 * the channels not to be used at all (a stuck channel; a rotor-speed channel
-  with dropouts on more than :data:`DROPOUT_BROKEN_FRACTION` of the airborne
+  with dropouts, or spikes, on more than :data:`DROPOUT_BROKEN_FRACTION` of the airborne
   rows, whose other readings are then not trusted either: on jana24 its
   non-zero readings peak at 1167 rad/s while the other rotors turn at 2000).
 
@@ -53,6 +53,9 @@ STUCK_S = 3.0
 DROPOUT_BROKEN_FRACTION = 0.005
 #: A rotor speed below this is a dropout [rad/s].
 DROPOUT_SPEED = 1.0
+#: A rotor speed above this many times the median of the other three is a spike (a rotor cannot triple while
+#: the others carry the vehicle; one eRPM reading of a nano-drone benchmark flight is 6 million).
+SPIKE_FACTOR = 3.0
 #: Rows this close to a dropout, saturation or time gap are left out too [s].
 MARGIN_S = 0.02
 #: Rows this close to a saturation are left out (the motor's lag remembers it) [s].
@@ -80,7 +83,7 @@ class Finding:
     Attributes
     ----------
     kind
-        ``not_airborne``, ``stuck_channel``, ``dropout``, ``saturated``,
+        ``not_airborne``, ``stuck_channel``, ``dropout``, ``spike``, ``saturated``,
         ``ground_effect``, ``time_gap`` or ``low_battery``.
     channel
         The canonical channel concerned, or ``None`` (the whole row).
@@ -305,6 +308,29 @@ def check_quality(
                                 f"airborne rows ({len(spans(dropped, rate_hz))} dropouts)",
                                 f"channel not used: motor {i} through its PWM and the identified motor lag"
                                 if broken else "rows left out"))
+
+    speeds = [f"omega_{i}" for i in range(1, 5)]
+    if all(c in frame.columns for c in speeds):
+        W = frame[speeds].to_numpy(dtype=float)
+        for i in range(4):
+            channel = speeds[i]
+            if channel in bad:
+                continue
+            others = np.median(np.delete(W, i, axis=1), axis=1)
+            spiked = airborne & (others > DROPOUT_SPEED) & ~(W[:, i] <= SPIKE_FACTOR * others)
+            if not spiked.any():
+                continue
+            fraction = float(spiked.sum() / n_air)
+            broken = fraction > DROPOUT_BROKEN_FRACTION
+            if broken:
+                bad.add(channel)
+            else:
+                leave_out |= dilate(spiked, margin)
+            findings.append(Finding("spike", channel, spans(spiked, rate_hz), fraction,
+                                    f"{channel} reads more than {SPIKE_FACTOR:g} x the other rotors' median on "
+                                    f"{spiked.sum()} airborne row(s) (highest {np.nanmax(W[spiked, i]):.4g} rad/s)",
+                                    f"channel not used: motor {i + 1} through its PWM and the identified motor lag"
+                                    if broken else "rows left out"))
 
     for i in range(1, 5):
         sat = airborne & (frame[f"pwm_{i}"].to_numpy(dtype=float) >= PWM_MAX - 1)

@@ -143,13 +143,16 @@ def _nanodrone_map() -> dict[str, SignalSpec]:
         table[f"q{axis}"] = SignalSpec(f"quat_{axis}", sign)
     for i in range(1, 5):
         table[f"m{i}_erpm"] = SignalSpec(f"omega_{i}", _RPM / NANODRONE_POLE_PAIRS)
+        # the motor command as a fraction of full scale, kept in PWM counts as every log's
+        table[f"m{i}_thrust"] = SignalSpec(f"pwm_{i}", 65535.0)
     table["Vbat"] = SignalSpec("vbat")
     return table
 
 
 #: The nano-drone system-identification benchmark's processed Parquet layout (Crazyflie 2.1
 #: Brushless at 100 Hz: body rates ``wx, wy, wz`` in rad/s and pose in the FLU body / z-up
-#: world frames, quaternion ``qx..qw``, rotor speeds as eRPM ``m1_erpm..m4_erpm``).
+#: world frames, quaternion ``qx..qw``, rotor speeds as eRPM ``m1_erpm..m4_erpm``, motor commands
+#: ``m1_thrust..m4_thrust`` (0-1 of full scale) as PWM counts).
 NANODRONE_SIGNALS: Mapping[str, SignalSpec] = _nanodrone_map()
 
 

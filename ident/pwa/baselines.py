@@ -13,7 +13,11 @@ model's regressors, with ``predict(phi)`` and batched open-loop
   (unconstrained, one-step), as a one-mode PWA model;
 * :class:`PhysicsRates`: Euler's equations with the given vehicle,
   ``omega_{k+1} = omega_k + dt J^-1 (tau_k - omega_k x J omega_k)``, torques
-  from the regressors (rotor speeds or PWM through the rotor map).
+  from the regressors (the vehicle's torque path); open loop, or with the
+  disturbance state of :mod:`ident.pwa.observer` when its regressors
+  ``d_p, d_q, d_r`` are among the model's (each adds to its rate per step, as
+  in the fitted models), so that a table shows what that state buys the
+  physics alone.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from numpy.typing import ArrayLike
 from ident.errors import FitError, IdentError
 from ident.metrics import residual_bounds
 from ident.pwa.model import PWAMode, PWAModel, simulation_inputs
+from ident.pwa.observer import DISTURBANCE
 from ident.vehicle.quadrotor import QuadrotorParams
 
 _RATES = ("p", "q", "r")
@@ -93,9 +98,10 @@ def fit_arx(X: ArrayLike, Y: ArrayLike, regressors: Sequence[str], outputs: Sequ
 class PhysicsRates:
     """Euler's rotational equations of a vehicle, discretised explicitly at ``dt``.
 
-    ``omega_{k+1} = omega_k + dt J^-1 (tau_k - omega_k x (J omega_k))`` with
-    ``J = diag(Jx, Jy, Jz)`` and the torques ``tau_phi, tau_theta, tau_psi``
-    read from the regressor rows; every other regressor is ignored.
+    ``omega_{k+1} = omega_k + dt J^-1 (tau_k - omega_k x (J omega_k)) + d_k`` with
+    ``J = diag(Jx, Jy, Jz)``, the torques ``tau_phi, tau_theta, tau_psi`` and,
+    when the regressors have them, the disturbance ``d = (d_p, d_q, d_r)``
+    (else 0) read from the regressor rows; every other regressor is ignored.
 
     Parameters
     ----------
@@ -115,22 +121,24 @@ class PhysicsRates:
         self.dt = float(dt)
         self._rates = _columns(self.regressors, _RATES)
         self._torques = _columns(self.regressors, _TORQUES)
+        self._disturbance = _columns(self.regressors, DISTURBANCE) if set(DISTURBANCE) <= set(regressors) else None
 
-    def _step(self, w: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        return w + self.dt * (tau - np.cross(w, w * self.J)) / self.J
+    def _step(self, w: np.ndarray, P: np.ndarray) -> np.ndarray:
+        out = w + self.dt * (P[:, self._torques] - np.cross(w, w * self.J)) / self.J
+        return out if self._disturbance is None else out + P[:, self._disturbance]
 
     def predict(self, phi: ArrayLike) -> np.ndarray:
         """One step from each regressor row."""
         P = np.atleast_2d(np.asarray(phi, dtype=float))
-        return self._step(P[:, self._rates], P[:, self._torques])
+        return self._step(P[:, self._rates], P)
 
     def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray:
-        """``(B, T, 3)`` open loop from ``phi0``'s rates with the torques of ``phi0`` and ``rows``."""
+        """``(B, T, 3)`` open loop from ``phi0``'s rates with the torques (and disturbance) of ``phi0`` and ``rows``."""
         P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
-        torques = np.concatenate([P0[:, None, self._torques], R[:, :, self._torques]], axis=1)
+        inputs = np.concatenate([P0[:, None], R], axis=1)
         w = P0[:, self._rates]
-        Y = np.empty((P0.shape[0], torques.shape[1], 3))
-        for t in range(torques.shape[1]):
-            w = self._step(w, torques[:, t])
+        Y = np.empty((P0.shape[0], inputs.shape[1], 3))
+        for t in range(inputs.shape[1]):
+            w = self._step(w, inputs[:, t])
             Y[:, t] = w
         return Y[0] if single else Y

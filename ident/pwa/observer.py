@@ -25,12 +25,25 @@ value of its domain box at every step.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ident.errors import IdentError
 from ident.pwa.model import PWAModel
+
+
+class RateModel(Protocol):
+    """A rate model as the observer uses it: named regressors, one-step ``predict``, batched ``simulate``
+    (:class:`ident.pwa.model.PWAModel`, :class:`ident.pwa.baselines.PhysicsRates`)."""
+
+    regressors: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+    def predict(self, phi: ArrayLike) -> np.ndarray: ...
+
+    def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray: ...
 
 #: Names of the disturbance regressors, one per rate output.
 DISTURBANCE: tuple[str, ...] = ("d_p", "d_q", "d_r")
@@ -40,7 +53,7 @@ OBSERVER_WINDOW = 20
 _RATES = ("p", "q", "r")
 
 
-def has_disturbance(model: PWAModel) -> bool:
+def has_disturbance(model: RateModel) -> bool:
     """Whether the model carries the disturbance regressors."""
     return all(d in model.regressors for d in DISTURBANCE)
 
@@ -114,14 +127,15 @@ def windowed_past_mean(values: ArrayLike, segment: ArrayLike, window: int) -> np
     return mean
 
 
-def disturbance_regressors(model: PWAModel, X: ArrayLike, Y: ArrayLike, segment: ArrayLike,
+def disturbance_regressors(model: RateModel, X: ArrayLike, Y: ArrayLike, segment: ArrayLike,
                            window: int = OBSERVER_WINDOW) -> np.ndarray:
     """The regressor matrix of ``model`` (with its disturbance columns) from the other regressors.
 
     Parameters
     ----------
     model
-        A model with the disturbance regressors last (:func:`add_disturbance`).
+        A model with the disturbance regressors last (:func:`add_disturbance`, or a
+        :class:`ident.pwa.baselines.PhysicsRates` with them).
     X
         ``(N, n - 3)`` the other regressors, in the model's order.
     Y
@@ -155,7 +169,7 @@ class HeldDisturbance:
     measured inputs, as for any model). ``predict`` is the model's.
     """
 
-    def __init__(self, model: PWAModel) -> None:
+    def __init__(self, model: RateModel) -> None:
         if not has_disturbance(model):
             raise IdentError("the model has no disturbance regressors")
         self.model = model

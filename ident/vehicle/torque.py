@@ -39,6 +39,12 @@ from ident.vehicle.description import VehicleDescription, per_motor
 #: Canonical columns the vehicle identification reads (those present are taken).
 FRAME_COLUMNS = ("gyro_x", "gyro_y", "gyro_z", "acc_x", "acc_y", "acc_z", *(f"pwm_{i}" for i in range(1, 5)),
                  *(f"omega_{i}" for i in range(1, 5)), "vbat", "pos_d", "vel_n", "vel_e", "vel_d")
+#: Columns a vehicle identification needs.
+IDENTIFICATION_COLUMNS = ("gyro_x", "gyro_y", "gyro_z", "acc_z", *(f"pwm_{i}" for i in range(1, 5)))
+#: Columns the torque path needs (the rates are the rate models' outputs).
+TORQUE_COLUMNS = ("gyro_x", "gyro_y", "gyro_z", *(f"pwm_{i}" for i in range(1, 5)))
+#: The rotor-speed channels.
+ROTOR_SPEEDS = tuple(f"omega_{i}" for i in range(1, 5))
 #: Highest rate [Hz] a log is resampled to for the vehicle identification.
 MAX_RATE_HZ = 500.0
 #: Motor lag [s] assumed on the PWM path when neither the description nor the flight gives one.
@@ -80,26 +86,28 @@ class TorquePath:
     quality: DataQuality
 
 
-def flight_frame(log: FlightLog, rotor_diameter: float, rate_hz: float | None = None
-                 ) -> tuple[pd.DataFrame, float, DataQuality]:
+def flight_frame(log: FlightLog, rotor_diameter: float, rate_hz: float | None = None, *,
+                 required: Sequence[str] = IDENTIFICATION_COLUMNS, extra: Sequence[str] = (),
+                 rotor_speeds: bool = True) -> tuple[pd.DataFrame, float, DataQuality]:
     """The aligned frame of a log for the vehicle identification, its rate and its data quality.
 
-    Columns of :data:`FRAME_COLUMNS` present in the log, each from its fastest
-    stream, at ``rate_hz`` (default: the fastest rate of the required
-    channels, at most :data:`MAX_RATE_HZ`); the quality check
+    Columns of :data:`FRAME_COLUMNS` (and ``extra``) present in the log, each
+    from its fastest stream, at ``rate_hz`` (default: the fastest rate of the
+    ``required`` channels, at most :data:`MAX_RATE_HZ`); the quality check
     (:func:`ident.logs.quality.check_quality`) takes the time gaps from the
-    raw time stamps of those streams.
+    raw time stamps of those streams. ``rotor_speeds=False`` leaves the
+    rotor-speed channels out (the torques then go the PWM way).
 
     Raises
     ------
     FitError
-        The log lacks the gyro, ``acc_z`` or a PWM channel.
+        The log lacks a ``required`` channel (default: the gyro, ``acc_z``, the PWMs).
     """
-    present = [c for c in FRAME_COLUMNS if log.has(c)]
-    required = ("gyro_x", "gyro_y", "gyro_z", "acc_z", *(f"pwm_{i}" for i in range(1, 5)))
+    present = [c for c in (*FRAME_COLUMNS, *extra) if log.has(c) and (rotor_speeds or c not in ROTOR_SPEEDS)]
     missing = [c for c in required if c not in present]
     if missing:
-        raise FitError(f"{log.meta.source}: the log lacks {', '.join(missing)} for a vehicle identification")
+        what = "a vehicle identification" if tuple(required) == IDENTIFICATION_COLUMNS else "its torques"
+        raise FitError(f"{log.meta.source}: the log lacks {', '.join(missing)} for {what}")
     rate = float(rate_hz) if rate_hz else min(MAX_RATE_HZ, max(log.find(c).rate_hz for c in required))
     frame = log.to_frame(rate, columns=present)
     streams = sorted({log.find(c).name for c in present})
@@ -199,24 +207,31 @@ def body_torques(frame: pd.DataFrame, vehicle: VehicleDescription, quality: Data
                       usable=quality.usable, sources=tuple(sources), speed_models=models, quality=quality)
 
 
-def torque_path(log: FlightLog, vehicle: VehicleDescription,
-                rate_hz: float | None = None) -> tuple[pd.DataFrame, TorquePath]:
+def torque_path(log: FlightLog, vehicle: VehicleDescription, rate_hz: float | None = None, *,
+                extra: Sequence[str] = (), rotor_speeds: bool = True) -> tuple[pd.DataFrame, TorquePath]:
     """The body torques of a log and the rows usable for fits (frame, quality and torques in one call).
 
     Parameters
     ----------
     log
-        The flight.
+        The flight (the gyro and the four PWMs needed; rotor speeds, battery
+        voltage, height and velocity used when present).
     vehicle
         The identified vehicle (a run's ``vehicle/vehicle.json``, see
         :func:`ident.vehicle.description.load_vehicle`).
     rate_hz
         Rate of the frame (default :func:`flight_frame`'s).
+    extra
+        More canonical columns to carry in the frame when the log has them
+        (e.g. the attitude).
+    rotor_speeds
+        ``False``: the rotor-speed channels are not read, every torque goes the PWM way.
 
     Returns
     -------
     frame, path
         The aligned frame and its :class:`TorquePath` (row for row).
     """
-    frame, rate, quality = flight_frame(log, vehicle.rotor_diameter, rate_hz)
+    frame, rate, quality = flight_frame(log, vehicle.rotor_diameter, rate_hz, required=TORQUE_COLUMNS, extra=extra,
+                                        rotor_speeds=rotor_speeds)
     return frame, body_torques(frame, vehicle, quality, rate_hz=rate)

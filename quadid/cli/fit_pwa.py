@@ -11,8 +11,12 @@ Names are given space- or comma-separated. Regressors are taken at row ``k``
 series, the default) or, with ``--static``, at row ``k`` (a plain regression
 table, one sample a row). With ``--preset rates`` DATA are flight logs (any format
 ``quadid ingest`` reads) and the regressors are ``p, q, r, tau_phi, tau_theta,
-tau_psi`` at 100 Hz (:mod:`ident.pwa.rates`; torques from the rotor speeds where
-logged, else the PWMs; with ``--body-velocity`` also ``u, v, w``), and ``--json`` adds
+tau_psi`` at 100 Hz (:mod:`ident.pwa.rates`; torques from the vehicle's torque
+path, :func:`ident.vehicle.torque.torque_path`: the rotor speeds where logged and
+good, else the PWMs; with ``--body-velocity`` also ``u, v, w``). The vehicle is
+``--vehicle`` when that description is complete (a run's ``vehicle/vehicle.json``),
+else identified on the DATA logs as ``quadid run`` does (rotor map, thrust
+coefficient, motor lags, inertias, the gyro's delay behind the torques), and ``--json`` adds
 the open-loop errors at 1, 10 and 50 steps of the constant predictor, linear ARX,
 the physics model and the fitted model, as ratios to the constant predictor
 (``prediction``); ``--refine`` constrains every mode to a stable rate block and
@@ -28,7 +32,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .names import RATES_ROTOR_LAG_S, RATES_TORQUE_SOURCES, comma_list
+from .names import RATES_TORQUE_SOURCES, comma_list
 from .output import emit_json
 from .readopts import add_read_options, read_with_options
 
@@ -61,13 +65,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--static", action="store_true",
                    help="outputs on the same row as the regressors (a static regression table); "
                         "default: a time series, outputs at the next row")
-    p.add_argument("--rotor-lag", type=float, default=RATES_ROTOR_LAG_S, metavar="SECONDS",
-                   help=f"rates: rotor time constant applied to the PWM torques [{RATES_ROTOR_LAG_S}]")
     p.add_argument("--torques", choices=RATES_TORQUE_SOURCES, default="auto",
-                   help="rates: torques from the logged rotor speeds, the PWMs, or rotor speeds where plausible [auto]")
-    p.add_argument("--vehicle", default=None, metavar="M.json",
-                   help="rates: quadrotor model (geometry, inertias of the physics baseline and of the bounds) "
-                        "[the nominal Crazyflie 2.1]")
+                   help="rates: torques from the logged rotor speeds, the PWMs, or rotor speeds where good [auto]")
+    p.add_argument("--vehicle", default=None, metavar="V.json",
+                   help="rates: vehicle description (e.g. a run's vehicle/vehicle.json); what it lacks is identified "
+                        "on the DATA logs [the nominal Crazyflie 2.1's frame, identified on the logs]")
+    p.add_argument("--torque-delay", type=float, default=None, metavar="SECONDS",
+                   help="rates: delay of the gyro behind the torques [identified on the DATA logs]")
     p.add_argument("--body-velocity", action="store_true",
                    help="rates: add the body velocity u, v, w (from logged velocity and attitude) to the regressors")
     p.add_argument("--refine", action="store_true",
@@ -82,18 +86,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _vehicle(args: argparse.Namespace):
-    from ident.errors import FitError
-    from ident.modelio import load_model
-    from ident.vehicle.quadrotor import QuadrotorParams
+def _rate_vehicle(args: argparse.Namespace, logs: list):
+    """The vehicle of the rates preset (:func:`quadid.pipeline.rates.rate_vehicle`) on the training logs."""
+    from ident.vehicle.description import VehicleDescription, load_vehicle
     from ident.vehicle.sim import CF21_NOMINAL
+    from quadid.pipeline.rates import rate_vehicle
 
-    if args.vehicle is None:
-        return CF21_NOMINAL
-    model = load_model(args.vehicle)
-    if not isinstance(model, QuadrotorParams):
-        raise FitError(f"{args.vehicle}: not a quadrotor model file")
-    return model
+    description = load_vehicle(args.vehicle) if args.vehicle else VehicleDescription.from_nominal(CF21_NOMINAL)
+    return rate_vehicle(logs, description, CF21_NOMINAL, torque_delay_s=args.torque_delay, torque_source=args.torques)
 
 
 def _is_table(path: str) -> bool:
@@ -115,30 +115,35 @@ def _read_table(path: str) -> pd.DataFrame:
         raise FitError(f"{path}: not a readable Parquet table ({exc})") from None
 
 
+def _rates_design(logs: list, args: argparse.Namespace, vehicle
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...], float]:
+    """The rates preset's regressors, outputs, segments, names and dt from flight logs, with ``vehicle``'s torque path."""
+    from ident.errors import FitError
+    from ident.pwa.rates import BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
+
+    if args.static:
+        raise FitError("--static applies to tables given with --regressors, not to --preset rates")
+    dt = args.dt or RATE_DT
+    data = rate_data(logs, vehicle.description, dt=dt, torque_source=args.torques, torque_delay=vehicle.torque_delay)
+    regs = (*RATE_REGRESSORS, *(BODY_VELOCITY if args.body_velocity else ()))
+    missing = [r for r in regs if r not in data.frame.columns]
+    if missing:
+        raise FitError(f"{', '.join(map(str, data.sources))}: no {', '.join(missing)} (velocity and attitude are not "
+                       "logged)")
+    X, Y, seg = rate_design(data, regs)
+    return X, Y, seg, regs, RATE_OUTPUTS, dt
+
+
 def _design(
     paths: list[str], args: argparse.Namespace
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...], float]:
-    """Regressors, outputs, segments, names and dt from the DATA files."""
+    """Regressors, outputs, segments, names and dt from the DATA files (``--regressors``)."""
     import pandas as pd
 
     from ident.errors import FitError
     from ident.pwa.model import parse_regressor_name
-    from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, lagged_design, rate_data,
-                                 rate_design)
+    from ident.pwa.rates import RATE_DT, lagged_design
 
-    if args.preset == "rates":
-        if args.static:
-            raise FitError("--static applies to tables given with --regressors, not to --preset rates")
-        dt = args.dt or RATE_DT
-        vehicle = _vehicle(args)
-        data = rate_data([read_with_options(p, args) for p in paths], dt=dt, time_constant=args.rotor_lag,
-                         params=vehicle, torque_source=args.torques)
-        regs = (*RATE_REGRESSORS, *(BODY_VELOCITY if args.body_velocity else ()))
-        missing = [r for r in regs if r not in data.frame.columns]
-        if missing:
-            raise FitError(f"{', '.join(paths)}: no {', '.join(missing)} (velocity and attitude are not logged)")
-        X, Y, seg = rate_design(data, regs, params=vehicle)
-        return X, Y, seg, regs, RATE_OUTPUTS, dt
     if not args.output:
         raise FitError("--output is required with --regressors")
     dt = args.dt or (1.0 if all(_is_table(p) for p in paths) else RATE_DT)
@@ -187,7 +192,8 @@ def fit_document(fit: PWAFit, model=None) -> dict:
     }
 
 
-def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: tuple) -> tuple[Any, dict[str, Any]]:
+def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: tuple,
+                      vehicle) -> tuple[Any, dict[str, Any]]:
     """The rates preset's model (refined with ``--refine``) and its ``prediction`` and ``mode_physics`` blocks.
 
     With ``--refine`` the one-step FIT entries are the refined model's.
@@ -196,24 +202,31 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: 
 
     from ident.metrics import fit_percent, horizon_table
     from ident.pwa.baselines import ConstantRates, PhysicsRates, fit_arx
+    from ident.pwa.observer import DISTURBANCE, OBSERVER_WINDOW, HeldDisturbance, disturbance_regressors
     from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
 
     X, Y, seg, regressors, outputs, dt = data
     Xh, Yh, segh = held
-    vehicle = _vehicle(args)
     model, Xm, simulator = fit.model, Xh, fit.model
     if args.refine:
-        refined = refine_modes(model, X, Y, seg, bounds=PhysicalBounds(tuple(vehicle.J.tolist())),
+        refined = refine_modes(model, X, Y, seg, bounds=PhysicalBounds(vehicle.J),
                                observer_window=args.observer or None, validation=(Xh, Yh, segh))
         model, Xm, simulator = refined.model, refined.X_val, refined.predictor
+    with_d = PhysicsRates(vehicle.params, (*regressors, *DISTURBANCE), dt)
+    Xd = disturbance_regressors(with_d, Xh, Yh, segh, args.observer or OBSERVER_WINDOW)
+    common = {"baseline": "constant", "segments": segh, "stride": 5}
     table = horizon_table({"constant": ConstantRates(regressors), "arx": fit_arx(X, Y, regressors, outputs, dt),
-                           "physics": PhysicsRates(vehicle, regressors, dt)},
-                          Xh, Yh, baseline="constant", segments=segh, stride=5)
-    ours = horizon_table({"constant": ConstantRates(model.regressors), "pwa": simulator}, Xm, Yh,
-                         baseline="constant", segments=segh, stride=5)
+                           "physics": PhysicsRates(vehicle.params, regressors, dt)}, Xh, Yh, **common)
+    physics_d = horizon_table({"constant": ConstantRates(with_d.regressors),
+                               "physics_disturbance": HeldDisturbance(with_d)}, Xd, Yh, **common)
+    ours = horizon_table({"constant": ConstantRates(model.regressors), "pwa": simulator}, Xm, Yh, **common)
     doc = {"prediction": {"on": "validation" if args.validate else "training", "horizons": [1, 10, 50],
-                          "models": {**table, "pwa": ours["pwa"]}},
-           "mode_physics": mode_physics(model, vehicle.J), "refined": bool(args.refine)}
+                          "models": {**table, "physics_disturbance": physics_d["physics_disturbance"],
+                                     "pwa": ours["pwa"]}},
+           "mode_physics": mode_physics(model, vehicle.J), "refined": bool(args.refine),
+           "vehicle": {"name": vehicle.description.name, "reference_J": list(vehicle.J),
+                       "reference_J_from": vehicle.J_from, "torque_delay_s": vehicle.torque_delay,
+                       "torque_delay_from": vehicle.torque_delay_from}}
     if args.refine:
         train_fit = fit_percent(Y, model.predict(refined.X))
         doc["train_fit_pct"] = float(np.mean(train_fit))
@@ -236,9 +249,17 @@ def run(args: argparse.Namespace) -> int:
     args.output = comma_list(args.output)
     if args.refine and args.preset != "rates":
         raise FitError("--refine needs --preset rates")
-    data = _design(args.data, args)
+    vehicle = None
+    if args.preset == "rates":
+        logs = [read_with_options(p, args) for p in args.data]
+        vehicle = _rate_vehicle(args, logs)
+        data = _rates_design(logs, args, vehicle)
+        held = _rates_design([read_with_options(p, args) for p in args.validate], args, vehicle) if args.validate \
+            else None
+    else:
+        data = _design(args.data, args)
+        held = _design(args.validate, args) if args.validate else None
     X, Y, seg, regressors, outputs, dt = data
-    held = _design(args.validate, args) if args.validate else None
     Xv, Yv = (held[0], held[1]) if held else (None, None)
     fit = identify_pwa(
         X, Y, n_modes=args.modes, regressors=regressors, outputs=outputs, dt=dt, local_size=args.local_size,
@@ -246,13 +267,14 @@ def run(args: argparse.Namespace) -> int:
     )
     model, extra = fit.model, {}
     if args.preset == "rates":
-        model, extra = _rates_prediction(args, fit, data, held[:3] if held else (X, Y, seg))
+        model, extra = _rates_prediction(args, fit, data, held[:3] if held else (X, Y, seg), vehicle)
     doc = {**fit_document(fit, model), **extra}
     doc["static"] = args.static
     if args.model_out:
         options = {"preset": args.preset, "regressors": list(model.regressors), "outputs": list(outputs),
                    "static": args.static,
-                   "rotor_lag_s": args.rotor_lag if args.preset == "rates" else None,
+                   "vehicle": vehicle.description.name if vehicle else None,
+                   "torque_delay_s": vehicle.torque_delay if vehicle else None,
                    "torques": args.torques if args.preset == "rates" else None, "refine": args.refine,
                    "observer": args.observer if args.refine else None,
                    "modes": args.modes, "local_size": args.local_size, "seed": args.seed}

@@ -30,7 +30,7 @@ steps, on the held-back logs.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -41,21 +41,25 @@ from ident.metrics import HORIZONS, horizon_table
 from ident.pwa.baselines import ConstantRates, PhysicsRates, fit_arx
 from ident.pwa.fit import PWAFit, identify_pwa
 from ident.pwa.model import PWAModel
-from ident.pwa.observer import OBSERVER_WINDOW, disturbance_regressors, has_disturbance
+from ident.pwa.observer import DISTURBANCE, OBSERVER_WINDOW, HeldDisturbance, disturbance_regressors, has_disturbance
 from ident.pwa.rates import BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
 from ident.pwa.refine import PhysicalBounds, RefinedRates, mode_physics, refine_modes
-from ident.rotor.map import RotorMap
+from ident.vehicle.description import VehicleDescription
+from ident.rotor.map import published_map
+from ident.vehicle.identify import FlightIdentification, identify_flight
 from ident.vehicle.quadrotor import QuadrotorParams
 from reach.conformance import ConformanceResult, check_conformance
 
-from .vehicle import PLAUSIBLE_RATIO
+from .vehicle import PLAUSIBLE_RATIO, identify_vehicle
 
 #: The prediction horizon the modes are refined for and the longest one reported [samples].
 HORIZON = max(HORIZONS)
 #: A model with more modes must beat the fewest-mode one within this factor of held-back score to be chosen.
 SELECTION_TOLERANCE = 1.05
-#: Largest ratios to the constant predictor the chosen model must reach (issue 12), per horizon.
+#: Largest ratios to the constant predictor the chosen model must reach (issue 12), per horizon ...
 TARGET_RATIOS = {1: 1.0, 10: 1.0, 50: 1.0}
+#: ... and one step ahead when the gyro is logged faster than the model rate (the 500 Hz uSD logs).
+FAST_GYRO_ONE_STEP_TARGET = 0.75
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,7 @@ class RateDesign:
     regressors: tuple[str, ...] = RATE_REGRESSORS
     torque_sources: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    gyro_rate_hz: tuple[float, ...] = ()
 
     @property
     def vbat_range(self) -> tuple[float, float]:
@@ -123,7 +128,14 @@ class RateDesign:
         return RateDesign(np.vstack([d.X for d in parts]), np.vstack([d.Y for d in parts]),
                           np.concatenate([d.segment for d in parts]), np.concatenate([d.vbat for d in parts]),
                           tuple(src for d in parts for src in d.sources), parts[0].regressors,
-                          tuple(s for d in parts for s in d.torque_sources), tuple(n for d in parts for n in d.notes))
+                          tuple(s for d in parts for s in d.torque_sources), tuple(n for d in parts for n in d.notes),
+                          tuple(r for d in parts for r in d.gyro_rate_hz))
+
+    @property
+    def one_step_target(self) -> float:
+        """The one-step target ratio: :data:`FAST_GYRO_ONE_STEP_TARGET` when every gyro is logged faster than 1.5 / dt."""
+        fast = self.gyro_rate_hz and min(self.gyro_rate_hz) > 1.5 / RATE_DT
+        return FAST_GYRO_ONE_STEP_TARGET if fast else TARGET_RATIOS[1]
 
 
 def regressors_for(logs: Sequence[FlightLog]) -> tuple[str, ...]:
@@ -136,6 +148,85 @@ def regressors_for(logs: Sequence[FlightLog]) -> tuple[str, ...]:
     return RATE_REGRESSORS + (BODY_VELOCITY if logs and all(has_velocity(g) for g in logs) else ())
 
 
+@dataclass(frozen=True)
+class RateVehicle:
+    """The vehicle a rate model is fitted with, outside the pipeline (``quadid fit pwa``, benchmarks).
+
+    Attributes
+    ----------
+    description
+        What the torque path uses: the given description when it is complete
+        (a run's ``vehicle/vehicle.json``), else the one identified on the logs.
+    params
+        The physics baseline's vehicle (identified inertias where the logs
+        identify them).
+    J, J_from
+        The inertias the physical bounds are centred on and where they come from.
+    torque_delay, torque_delay_from
+        The gyro's delay behind the torques [s] (:func:`torque_delay`) and where it comes from.
+    """
+
+    description: VehicleDescription
+    params: QuadrotorParams
+    J: tuple[float, ...]
+    J_from: str
+    torque_delay: float
+    torque_delay_from: str
+
+
+def is_complete(description: VehicleDescription, logs: Sequence[FlightLog], torque_source: str = "auto") -> bool:
+    """Whether ``description`` has everything the torque path of ``logs`` needs (rotor map, lags, and the thrust
+    coefficient when a log's rotor speeds are used)."""
+    speeds = torque_source != "pwm" and any(all(g.has(f"omega_{i}") for i in range(1, 5)) for g in logs)
+    return (description.rotor_map is not None and description.motor_time_constants is not None
+            and (description.thrust_coefficient is not None or not speeds))
+
+
+def rate_vehicle(logs: Sequence[FlightLog], description: VehicleDescription, nominal: QuadrotorParams,
+                 *, torque_delay_s: float | None = None, torque_source: str = "auto") -> RateVehicle:
+    """Identify the vehicle on ``logs`` as the pipeline's vehicle step does, keeping a complete description's values.
+
+    Each log's identification (:func:`ident.vehicle.identify.identify_flight`) is
+    pooled (:func:`quadid.pipeline.vehicle.identify_vehicle`); the description's
+    own rotor map (else the firmware's published one) is the base. The torque
+    delay is :func:`torque_delay` of the identifications unless
+    ``torque_delay_s`` is given. ``torque_source`` is the rate model's
+    (:func:`ident.pwa.rates.rate_frame`): with ``"pwm"`` no thrust coefficient is needed.
+
+    Raises
+    ------
+    FitError
+        If no log supports an identification and the description is not complete.
+    """
+    base = description.rotor_map or published_map("firmware_cf21_legacy")
+    idents, errors = [], []
+    for log in logs:
+        try:
+            idents.append(identify_flight(log, description, base, nominal))
+        except FitError as exc:
+            errors.append(str(exc))
+    complete = is_complete(description, logs, torque_source)
+    if not idents and not complete:
+        raise FitError("the vehicle cannot be identified on these logs (" + "; ".join(errors)
+                       + "); give a complete vehicle description (a run's vehicle/vehicle.json)")
+    if idents:
+        identified = identify_vehicle(idents, nominal, description, base)
+        params = identified.params
+        J, J_from = reference_inertia(params, nominal)
+        delay, delay_from = torque_delay(idents)
+    else:
+        params = nominal if description.inertia is None else replace(nominal, Jx=description.inertia[0],
+                                                                     Jy=description.inertia[1],
+                                                                     Jz=description.inertia[2])
+        J, J_from = tuple(params.J.tolist()), "the vehicle description's" if description.inertia else "nominal"
+        delay, delay_from = 0.0, "none: no log supports a vehicle identification"
+    if description.inertia is not None:
+        J, J_from = tuple(description.inertia), "the vehicle description's"
+    if torque_delay_s is not None:
+        delay, delay_from = float(torque_delay_s), "given"
+    return RateVehicle(description if complete else identified.description, params, J, J_from, delay, delay_from)
+
+
 def reference_inertia(identified: QuadrotorParams, nominal: QuadrotorParams) -> tuple[tuple[float, ...], str]:
     """The inertias the physical bounds are centred on: the identified ones when plausible, else the nominal ones."""
     ratio = identified.J / nominal.J
@@ -145,15 +236,29 @@ def reference_inertia(identified: QuadrotorParams, nominal: QuadrotorParams) -> 
                                        "implausible)")
 
 
-def design(logs: Sequence[FlightLog], rotor: RotorMap, params: QuadrotorParams, time_constant: float,
-           segment_offset: int = 0, regressors: Sequence[str] = RATE_REGRESSORS,
-           torque_source: str = "auto") -> RateDesign:
-    """The regressor matrix of ``logs`` (airborne rows only, segments split at landings)."""
-    data = rate_data(list(logs), dt=RATE_DT, rotor=rotor, params=params, time_constant=time_constant,
-                     torque_source=torque_source)
-    X, Y, seg = rate_design(data, (*regressors, "vbat"), RATE_OUTPUTS, params=params)
+def design(logs: Sequence[FlightLog], vehicle: VehicleDescription, segment_offset: int = 0,
+           regressors: Sequence[str] = RATE_REGRESSORS, torque_source: str = "auto",
+           torque_delay: float = 0.0) -> RateDesign:
+    """The regressor matrix of ``logs`` (usable rows only, segments split at landings and gaps)."""
+    data = rate_data(list(logs), vehicle, dt=RATE_DT, torque_source=torque_source, torque_delay=torque_delay)
+    X, Y, seg = rate_design(data, (*regressors, "vbat"), RATE_OUTPUTS)
     return RateDesign(X[:, :-1], Y, seg + segment_offset, X[:, -1], data.sources, tuple(regressors),
-                      data.torque_sources, data.notes)
+                      data.torque_sources, data.notes, tuple(float(g.find("gyro_x").rate_hz) for g in logs))
+
+
+def torque_delay(idents: Sequence[FlightIdentification]) -> tuple[float, str]:
+    """The gyro's delay behind the torques [s]: the median over the logs of the band-limited inertia fits' delays.
+
+    Of the roll and pitch axes each log identifies (:mod:`ident.vehicle.inertia`
+    estimates the delay with ``J``; the yaw axis is seldom identified and its
+    band delays hit the search limit). 0 when no log identifies one, said so.
+    """
+    delays = [a.band.delay_s for i in idents if i.inertia is not None for a in i.inertia.axes[:2]
+              if a.J is not None and a.band is not None]
+    if not delays:
+        return 0.0, "none: no log identifies the roll or pitch inertia (and with it the delay)"
+    return float(np.median(delays)), (f"identified: the median of {len(delays)} band-limited roll and pitch inertia "
+                                      f"fits' delays ({min(delays) * 1e3:.1f} to {max(delays) * 1e3:.1f} ms)")
 
 
 @dataclass(frozen=True)
@@ -265,19 +370,27 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     ``X_held`` is the chosen model's regressor matrix of ``held`` (with the
     estimated disturbance columns); ARX is fitted on ``train`` by least
     squares on the same measured regressors; the physics model is Euler's
-    equations with ``params``.
+    equations with ``params`` (the identified vehicle), open loop
+    (``physics``) and with the disturbance state the chosen model uses
+    (``physics_disturbance``: its observer window, or the default one when the
+    chosen model has none; said in ``physics_disturbance_window``).
     """
     regs = train.regressors
+    window = fit.selection["observer_window"] or OBSERVER_WINDOW
+    with_d = PhysicsRates(params, (*regs, *DISTURBANCE), RATE_DT)
+    X_phys = disturbance_regressors(with_d, held.X, held.Y, held.segment, window)
+    common = {"baseline": "constant", "segments": held.segment, "stride": 5}
     base = horizon_table({"constant": ConstantRates(regs), "arx": fit_arx(train.X, train.Y, regs, RATE_OUTPUTS, RATE_DT),
-                          "physics": PhysicsRates(params, regs, RATE_DT)},
-                         held.X, held.Y, baseline="constant", segments=held.segment, stride=5)
+                          "physics": PhysicsRates(params, regs, RATE_DT)}, held.X, held.Y, **common)
+    physics_d = horizon_table({"constant": ConstantRates(with_d.regressors), "physics_disturbance": HeldDisturbance(with_d)},
+                              X_phys, held.Y, **common)
     ours = horizon_table({"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor},
-                         X_held, held.Y,
-                         baseline="constant", segments=held.segment, stride=5)
-    table = {**base, "quadid": ours["quadid"]}
+                         X_held, held.Y, **common)
+    table = {**base, "physics_disturbance": physics_d["physics_disturbance"], "quadid": ours["quadid"]}
     ratios = table["quadid"]["ratio_to_constant"]
-    return {"horizons": list(HORIZONS), "models": table,
-            "targets": {str(h): {"ratio": r, "at_most": TARGET_RATIOS[h], "met": r <= TARGET_RATIOS[h]}
+    targets = {**TARGET_RATIOS, 1: held.one_step_target}
+    return {"horizons": list(HORIZONS), "models": table, "physics_disturbance_window": window,
+            "targets": {str(h): {"ratio": r, "at_most": targets[h], "met": r <= targets[h]}
                         for h, r in zip(HORIZONS, ratios)}}
 
 

@@ -252,10 +252,10 @@ class _Pipeline:
             return logs, list(self.opts.validate)
         return (logs[:-1], logs[-1:]) if len(logs) > 1 else (logs, [])
 
-    def rate_model(self, vehicle_step: StepResult) -> tuple[StepResult, dict]:
+    def rate_model(self, vehicle_step: StepResult, works: Sequence[LogWork]) -> tuple[StepResult, dict]:
         params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
-        rotor = load_model(vehicle_step.folder / "rotor-refined.json")
-        lag = vehicle_step.result["actuator_time_constant_s"]
+        vehicle = load_vehicle(str(vehicle_step.folder / "vehicle.json"))
+        delay, delay_from = rates.torque_delay([w.identification for w in works if w.identification is not None])
         train_paths, val_paths = self._split()
         train_logs, val_logs = [self.logs[p] for p in train_paths], [self.logs[p] for p in val_paths]
         regressors = rates.regressors_for(train_logs + val_logs)
@@ -267,7 +267,7 @@ class _Pipeline:
             designs = []
             for log in logs:
                 try:
-                    d = rates.design([log], rotor, params, lag, offset, regressors)
+                    d = rates.design([log], vehicle, offset, regressors, torque_delay=delay)
                 except FitError as exc:
                     skipped.append({"path": log.meta.source, "reason": str(exc)})
                     continue
@@ -286,7 +286,8 @@ class _Pipeline:
             model = fit.model
             save_model(model, folder / "pwa-rates.json",
                        self._provenance(train_paths + val_paths,
-                                        {"regressors": list(model.regressors), "rotor_lag_s": lag,
+                                        {"regressors": list(model.regressors), "vehicle": vehicle.name,
+                                         "torque_delay_s": delay,
                                          "modes": self.opts.modes, "seed": self.opts.seed,
                                          "refinement": options.to_dict(), "reference_J": list(J)}))
             held, X_held = (val, fit.refined.X_val) if val is not None else (train, fit.refined.X)
@@ -306,11 +307,12 @@ class _Pipeline:
                 "refinement": {**options.to_dict(), "cost_before": fit.refined.cost_before,
                                "cost_after": fit.refined.cost_after},
                 "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped, "inputs": sources,
+                "torque_delay_s": delay, "torque_delay_from": delay_from,
                 "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
             }
 
         step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed,
-                                    "options": options.to_dict()},
+                                    "options": options.to_dict(), "torque_delay_s": delay},
                           {"vehicle": vehicle_step.key} | {p: self.hashes[p] for p in train_paths + val_paths},
                           work)
         return step, {"train": train, "validation": val}
@@ -450,7 +452,7 @@ def run_pipeline(opts: RunOptions, tick: Callable[[str], None] = lambda name: No
     base = pipe.rotor()
     ingest, works = pipe.ingest(base)
     vehicle = pipe.vehicle(base, ingest, works)
-    rates_step, data = pipe.rate_model(vehicle)
+    rates_step, data = pipe.rate_model(vehicle, works)
     conf = pipe.conformance(rates_step, data)
     verify = pipe.verify(vehicle, conf)
     tick("report")
