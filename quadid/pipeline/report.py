@@ -33,16 +33,17 @@ Nominal model: <code>{{ run.nominal }}</code>.</p>
 
 <h2>Verdicts</h2>
 <table>
-<tr><th>model</th><th>controller</th><th>monitor</th><th>verdict</th><th>reason</th><th>vbat range [V]</th>
+<tr><th>model</th><th>controller</th><th>monitor</th><th>initial set [rad/s]</th><th>verdict</th><th>reason</th><th>vbat range [V]</th>
 <th>time [s]</th><th>symbolic states</th><th>bounds p, q, r [rad/s]</th></tr>
 {% for v in verdicts %}
-<tr><td>{{ v.model }}</td><td>{{ v.controller }}</td><td>{{ v.monitor }}</td>
+<tr><td>{{ v.model }}</td><td>{{ v.controller }}</td><td>{{ v.monitor }}</td><td>{{ v.x0 }}</td>
 <td class="{{ v.verdict }}">{{ v.verdict }}</td><td>{{ v.reason }}</td>
 <td>{{ v.vbat_range | rangefmt }}</td>
 <td class="num">{{ "%.3f"|format(v.time_s) }}</td><td class="num">{{ v.symbolic_states }}</td>
 <td>{% for name in ["p", "q", "r"] %}{% if v.bounds and name in v.bounds %}{{ name }}: {{ v.bounds[name] | rangefmt }}<br>{% endif %}{% endfor %}</td></tr>
 {% endfor %}
 </table>
+{% if verdict_note %}<p class="note">{{ verdict_note }}</p>{% endif %}
 {% for img in verdict_plots %}<img src="{{ img.src }}" alt="{{ img.alt }}">{% endfor %}
 
 <h2>Logs</h2>
@@ -101,7 +102,7 @@ def render_report(document: dict[str, Any], out: Path) -> Path:
     Parameters
     ----------
     document
-        Keys ``run``, ``verdicts``, ``verdict_plots``, ``logs``, ``sections``
+        Keys ``run``, ``verdicts``, ``verdict_note`` (or ``None``), ``verdict_plots``, ``logs``, ``sections``
         (each with ``title``, optional ``text``, ``tables`` of ``header`` and
         ``rows``, and ``images`` of ``src``/``alt``, paths relative to
         ``out``) and ``steps``.

@@ -69,6 +69,7 @@ from reach.solve import verify_firmware, verify_nominal, verify_pwa
 
 from . import rates
 from .figures import plot_flight_thrust, plot_prediction_errors, plot_vehicle
+from .initial_set import initial_set_for
 from .logwork import LogWork, process_log
 from .report import render_report
 from .store import RunStore, StepResult
@@ -355,31 +356,32 @@ class _Pipeline:
         motors = motor_model_from_maps(load_model(vehicle_step.folder / "rotor-refined.json"),
                                        published_map(DEFAULT_BASE_MAP), vbat, lag)
         opts = self.opts
-        loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None]] = [
+        x0_pwa = initial_set_for(refined, opts.x0)
+        loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None, str]] = [
             (f"paper model ({self.paper.name})", "paper gains (pole placement on its J)",
-             lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None),
+             lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None, opts.x0),
             (f"nominal model ({self.nominal.name})", "gains placed on the nominal J",
-             lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None),
+             lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None, opts.x0),
             ("identified vehicle (rigid body)", f"as flown: firmware rate PID at 500 Hz ({gains_note})",
              lambda mon: verify_firmware(identified, firmware, "mc1", opts.x0, mon, opts.period, motors=motors),
-             vbat),
+             vbat, opts.x0),
             ("refined PWA model (identified)", "paper gains placed on the nominal J",
-             lambda mon: within_command_span(verify_pwa(refined, flown, opts.x0, mon, opts.period,
+             lambda mon: within_command_span(verify_pwa(refined, flown, x0_pwa.x0, mon, opts.period,
                                                         actuator=actuator, controller_name="nominal J"),
-                                             flown, identified), vbat),
+                                             flown, identified), vbat, x0_pwa.x0),
             ("refined PWA model (identified)", "re-designed: poles placed on the identified J and lag",
-             lambda mon: within_command_span(verify_pwa(refined, redesigned, opts.x0, mon, opts.period,
+             lambda mon: within_command_span(verify_pwa(refined, redesigned, x0_pwa.x0, mon, opts.period,
                                                         actuator=actuator, controller_name="identified J"),
-                                             redesigned, identified), vbat),
+                                             redesigned, identified), vbat, x0_pwa.x0),
         ]
 
         def work(folder: Path) -> dict:
             verdicts = []
-            for model_name, controller, analyse, vrange in loops:
+            for model_name, controller, analyse, vrange, x0 in loops:
                 for monitor in opts.monitors:
                     slug = f"{len(verdicts):02d}-" + _slug(f"{model_name}-{controller}-{monitor}")[:60]
                     start = time.perf_counter()
-                    entry = {"model": model_name, "controller": controller, "monitor": monitor,
+                    entry = {"model": model_name, "controller": controller, "monitor": monitor, "x0": x0,
                              "vbat_range": list(vrange) if vrange else None}
                     try:
                         verdict = analyse(monitor)
@@ -404,7 +406,7 @@ class _Pipeline:
             (folder / "firmware-gains.json").write_text(json.dumps(firmware.to_dict(), indent=2) + "\n")
             (folder / "motors.json").write_text(json.dumps(motors.to_dict(), indent=2) + "\n")
             run_dir = self.opts.out
-            common = (f"--actuator {run_dir / 'verify' / 'actuator.json'} --x0 {opts.x0} --period {opts.period}")
+            common = (f"--actuator {run_dir / 'verify' / 'actuator.json'} --x0 {x0_pwa.x0} --period {opts.period}")
             (folder / "commands.txt").write_text(
                 "# re-run the identified and refined verdicts from the saved models alone (add --monitor ... --json)\n"
                 f"quadid verify {run_dir / 'vehicle' / 'quadrotor-identified.json'} --rate-controller firmware-pid "
@@ -413,7 +415,7 @@ class _Pipeline:
                 f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller {opts.nominal} {common}\n"
                 f"quadid verify {run_dir / 'conformance' / 'pwa-refined.json'} --controller "
                 f"{run_dir / 'vehicle' / 'quadrotor-identified.json'} --lag-aware {common}\n")
-            return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
+            return {"verdicts": verdicts, "x0": opts.x0, "x0_refined": x0_pwa.to_dict(), "period": opts.period,
                     "as_flown": {"controller": "firmware-pid", "gains": firmware.to_dict(), "gains_source": gains_note,
                                  "model": "identified vehicle (rigid body): identified J, refined rotor map, lag",
                                  "motors": motors.to_dict(),
@@ -515,9 +517,13 @@ def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> Non
                  f"{r['refinement']['j_ratio'][0]:g}-{r['refinement']['j_ratio'][1]:g} x the {r['reference_J_from']} "
                  f"J, then refined for {r['refinement']['horizon']}-step open-loop prediction; "
                  f"{'a disturbance state estimated over the ' + str(r['mode_selection']['observer_window']) + ' samples before each prediction is held over it' if r['mode_selection']['observer_window'] else 'no disturbance state'}. "
-                 f"Number of modes: {r['mode_selection']['criterion']}. Torques: "
+                 f"Number of modes: {r['mode_selection']['criterion']}. Torques (the vehicle's torque path): "
                  + "; ".join(f"{Path(k).name}: {v['torques']}" + (f" ({v['note']})" if v["note"] else "")
-                             for k, v in r["inputs"].items()) + ". "
+                             for k, v in r["inputs"].items())
+                 + f"; the gyro's delay behind them {1e3 * r['torque_delay_s']:.1f} ms ({r['torque_delay_from']}). "
+                 + f"Baselines: the physics model is the identified vehicle's, open loop (physics) and with the same "
+                   f"disturbance state over {r['errors']['physics_disturbance_window']} samples "
+                   f"(physics_disturbance). "
                  + " ".join(f"{h} step(s): {t['ratio']:.3g} x the constant predictor ({'met' if t['met'] else 'NOT met'}, "
                             f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items()),
          "tables": [{"header": ["model"] + [f"{h}-step error [rad/s]" for h in r["errors"]["horizons"]]
@@ -555,6 +561,7 @@ def _report(doc: dict[str, Any], out: Path, flights: Sequence[FlightLog]) -> Non
     document = {
         "run": doc["run"],
         "verdicts": verdicts,
+        "verdict_note": f"Refined PWA model rows: {doc['verify']['x0_refined']['source']}.",
         "verdict_plots": [{"src": f"verify/{x['plot']}", "alt": f"{x['model']}, {x['controller']}"}
                           for x in verdicts if x.get("plot") and x["monitor"] == doc["run"]["options"]["monitors"][0]],
         "logs": logs,
