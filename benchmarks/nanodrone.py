@@ -24,9 +24,11 @@ Models (every one gets only the state at ``i`` and the rotor speeds):
 
 * ``constant``: the rates stay as they are at ``i``;
 * ``arx``: one affine map of ``(p, q, r, tau_phi, tau_theta, tau_psi)`` by least squares
-  (torques from the rotor speeds squared through the mixer, which is linear in them);
+  (torques from the rotor speeds squared through the mixer, which is linear in them: the torque path
+  of :mod:`ident.vehicle.torque` with the benchmark's constants, :data:`BENCHMARK_VEHICLE`; the
+  models are fitted on the rows its data-quality check keeps, evaluated on every row);
 * ``physics``: Euler's equations with the benchmark's published constants
-  (:data:`BENCHMARK_VEHICLE`; the benchmark's own physics model has the yaw
+  (:data:`BENCHMARK_PARAMS`; the benchmark's own physics model has the yaw
   reaction torque with the opposite sign to what these flights show);
 * ``quadid``: the physically constrained PWA rate model (:mod:`ident.pwa.refine`)
   with the body velocity as a regressor (rotor drag and blade flapping), the

@@ -17,11 +17,12 @@ samples; a validation sample between two modes' training samples, at a jump,
 is misplaced by any classifier consistent with the training data often enough
 to cost several points at N = 1,000). Summaries give the worst and median
 gaps. Then the rate dynamics (``--rates-only`` for just these): the pipeline's rate model on
-held-back flights next to the constant predictor, linear ARX and the physics model, at 1, 10
-and 50 steps, on the simulated sample logs and (with ``../shared/data``) leave-one-out over the
-jana flights with working rotor speeds, and on the three whose rotor speeds are broken.
+held-back flights next to the constant predictor, linear ARX and the physics model of the vehicle
+identified on the training flights (open loop, and with the disturbance state), at 1, 10 and 50
+steps, on the simulated sample logs and (with ``../shared/data``) leave-one-out over the jana
+flights with working rotor speeds, and on the three whose rotor speeds are broken.
 Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real] [--pick-place-only] [--rates-only]
-[--thorough]``.
+[--thorough] [--torque-delay SECONDS]``.
 """
 
 from __future__ import annotations
@@ -188,66 +189,78 @@ def pick_and_place(path: Path, auto: bool = True) -> None:
               f"{fit_percent(Yv, sim)[0]:>8.2f}{elapsed:>8.2f}", flush=True)
 
 
-def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, thorough: bool, lag: float = 0.075,
-               torques: str = "auto") -> dict:
-    """Open-loop rate errors on held-back flights at 1, 10, 50 steps: constant, ARX, physics, quadid.
+def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, thorough: bool,
+               torques: str = "auto", description: str | None = None, torque_delay: float | None = None) -> dict:
+    """Open-loop rate errors on held-back flights at 1, 10, 50 steps: constant, ARX, physics (open loop and with the
+    disturbance state), quadid.
 
     quadid is the pipeline's model (:func:`quadid.pipeline.rates.fit_rates`): clustering, physical
     constraints, 50-step refinement, disturbance state and number of modes chosen on the *training*
-    flights' multi-step score (the held-back flights are used for nothing but this table). Torques
-    (``torques="auto"``) from the rotor speeds where the log has plausible ones, else the PWMs through
-    the firmware's map and the rotor ``lag``; the physics model is the nominal CF2.1.
+    flights' multi-step score (the held-back flights are used for nothing but this table). The vehicle
+    (rotor map, thrust coefficient, motor lags, inertias, the gyro's delay behind the torques) is identified
+    on the training flights alone (:func:`quadid.pipeline.rates.rate_vehicle`, from ``description``: a
+    vehicle description file, else the nominal CF2.1's frame); torques through its torque path
+    (``torques="auto"``: rotor speeds where good, else PWM); the physics model is that vehicle's.
     """
     from ident.logs.readers import read_log
-    from ident.rotor.map import published_map
+    from ident.vehicle.description import VehicleDescription, load_vehicle
     from ident.vehicle.sim import CF21_NOMINAL
     from quadid.pipeline import rates
 
     logs = [read_log(p) for p in train_logs + held_logs]
+    given = load_vehicle(description) if description else VehicleDescription.from_nominal(CF21_NOMINAL)
+    vehicle = rates.rate_vehicle(logs[: len(train_logs)], given, CF21_NOMINAL, torque_delay_s=torque_delay,
+                                 torque_source=torques)
     regressors = rates.regressors_for(logs)
-    rotor = published_map("firmware_cf21_legacy")
-    designs = [rates.design([g], rotor, CF21_NOMINAL, lag, 100 * i, regressors, torques) for i, g in enumerate(logs)]
+    designs = [rates.design([g], vehicle.description, 100 * i, regressors, torques, vehicle.torque_delay)
+               for i, g in enumerate(logs)]
     train = rates.RateDesign.stack(designs[: len(train_logs)])
     held = rates.RateDesign.stack(designs[len(train_logs):])
     options = rates.THOROUGH if thorough else rates.RateOptions()
     t0 = time.process_time()
-    fit = rates.fit_rates(train, None, CF21_NOMINAL.J, options=options)
+    fit = rates.fit_rates(train, None, vehicle.J, options=options)
     fit_s = time.process_time() - t0
     X_held = rates.model_regressors(fit.model, held, fit.selection["observer_window"])
-    errors = rates.prediction_errors(fit, train, held, X_held, CF21_NOMINAL)
+    errors = rates.prediction_errors(fit, train, held, X_held, vehicle.params)
     print(f"\nrate dynamics, {label}: train {', '.join(p.name for p in train_logs)} ({len(train.X)} rows), "
           f"held back {', '.join(p.name for p in held_logs)} ({len(held.X)} rows); torques "
           + ", ".join(f"{Path(s).name} {t}" for s, t in zip(train.sources + held.sources,
                                                             train.torque_sources + held.torque_sources)))
+    print(f"  vehicle identified on the training flights: J / nominal "
+          f"{', '.join(f'{j:.2f}' for j in vehicle.params.J / CF21_NOMINAL.J)} (bounds on the {vehicle.J_from}), "
+          f"k_f {vehicle.description.thrust_coefficient or float('nan'):.3g}, torque delay "
+          f"{1e3 * vehicle.torque_delay:.1f} ms ({vehicle.torque_delay_from})")
     print(f"  quadid: {fit.model.n_modes} mode(s), observer {fit.selection['observer_window']}, fit {fit_s:.1f} s CPU; "
-          + "; ".join(f"mode {i}: radius {m['spectral_radius']:.3f}, J/J_nominal "
+          + "; ".join(f"mode {i}: radius {m['spectral_radius']:.3f}, J/J_reference "
                       f"{', '.join(f'{x:.2f}' for x in m['J_ratio'])}" for i, m in enumerate(rates.physics_summary(fit))))
-    print(f"  {'model':<9}{'err 1':>8}{'err 10':>8}{'err 50':>8}{'/c 1':>7}{'/c 10':>7}{'/c 50':>7}"
+    print(f"  {'model':<20}{'err 1':>8}{'err 10':>8}{'err 50':>8}{'/c 1':>7}{'/c 10':>7}{'/c 50':>7}"
           f"   RMS p, q, r / constant at 1 | 10 | 50 steps")
     for name, e in errors["models"].items():
         rms = " | ".join(", ".join(f"{x:.2f}" for x in row) for row in e["rms_ratio_to_constant"])
-        print(f"  {name:<9}" + "".join(f"{x:>8.4f}" for x in e["omega_error"])
+        print(f"  {name:<20}" + "".join(f"{x:>8.4f}" for x in e["omega_error"])
               + "".join(f"{x:>7.3f}" for x in e["ratio_to_constant"]) + f"   {rms}", flush=True)
     return errors
 
 
 def _rates(args: argparse.Namespace) -> None:
-    logs = Path(__file__).resolve().parent.parent / "logs"
+    root = Path(__file__).resolve().parent.parent
+    logs = root / "logs"
     if (logs / "cf21-chirp.usd").exists():
         _rate_rows("simulated CF2.1 (logs/)", [logs / "cf21-chirp.usd"], [logs / "cf21-multisine.usd"],
-                   thorough=args.thorough, lag=0.03)
+                   thorough=args.thorough)
     usd = SHARED / "flights" / "usd"
     if args.no_real or not usd.is_dir():
         return
+    jana = str(root / "models" / "vehicle-cf21-jana.json")
     good = [usd / n for n in ("jana00", "jana02", "jana05", "jana11")]
     summary = []
     for held in good:
         errors = _rate_rows("real jana CF2.1 (leave one out)", [p for p in good if p != held], [held],
-                            thorough=args.thorough)
+                            thorough=args.thorough, description=jana, torque_delay=args.torque_delay)
         summary.append((held.name, {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
-    # the later flights' rotor speeds are broken: every log's torques from the PWMs (75 ms lag, the jana motors')
+    # the later flights' rotor speeds are broken: every log's torques from the PWMs
     errors = _rate_rows("real jana CF2.1, torques from the PWMs", good, [usd / n for n in ("jana24", "jana27", "jana30")],
-                        thorough=args.thorough, torques="pwm")
+                        thorough=args.thorough, torques="pwm", description=jana, torque_delay=args.torque_delay)
     summary.append(("jana24+27+30 (PWM)", {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
     print("\n  summary, held-back jana flight: error / constant at 1, 10, 50 steps")
     for name, table in summary:
@@ -262,6 +275,8 @@ def main() -> None:
     ap.add_argument("--no-real", action="store_true", help="skip the real data (pick-and-place, flights)")
     ap.add_argument("--rates-only", action="store_true", help="only the rate-dynamics comparison")
     ap.add_argument("--thorough", action="store_true", help="rates: the pipeline's heavier refinement settings")
+    ap.add_argument("--torque-delay", type=float, default=None, metavar="SECONDS",
+                    help="rates: the gyro's delay behind the torques [identified on the training flights]")
     ap.add_argument("--pick-place-only", action="store_true", help="only the real pick-and-place data")
     ap.add_argument("--version-space", type=int, metavar="SEEDS", default=0,
                     help="only the version-space analysis of the 3-mode example's boundaries, on SEEDS seeds")

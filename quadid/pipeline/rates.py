@@ -1,10 +1,12 @@
 """The rate-dynamics model of the pipeline: PWA fit, physical refinement, honest prediction errors.
 
 Regressors are the ``rates`` preset's: p, q, r and the three body torques
-(from the logged rotor speeds where every channel is plausible, else from the
-PWMs through the identified rotor map at the logged battery voltage and
-lag), plus the body velocity ``u, v, w`` when every log has velocity and
-attitude; outputs are the next-step rates at 100 Hz. The voltage is not a
+of the identified vehicle's torque path (:func:`ident.vehicle.torque.torque_path`:
+the logged rotor speeds where a channel is good, else the PWMs through the
+motor's speed model or the identified rotor map and lag), moved later by the
+gyro's delay behind them (:func:`torque_delay`), plus the body velocity
+``u, v, w`` when every log has velocity and attitude; outputs are the
+next-step rates at 100 Hz. The voltage is not a
 regressor: the rotor map already carries it, and a regressor makes every
 flight at a battery state outside the training range leave the model's
 domain. It enters the verification through the actuator instead
@@ -23,8 +25,10 @@ disturbance state is kept only when it scores better.
 
 Every prediction error (:func:`prediction_errors`) is shown next to the
 constant predictor, linear ARX on the same regressors and the physics model of
-the identified vehicle, as ratios to the constant predictor at 1, 10 and 50
-steps, on the held-back logs.
+the identified vehicle (open loop, and with the same disturbance state), as
+ratios to the constant predictor at 1, 10 and 50 steps, on the held-back logs.
+Outside the pipeline, :func:`rate_vehicle` identifies the vehicle on the logs
+as the pipeline's vehicle step does (``quadid fit pwa``, the benchmarks).
 """
 
 from __future__ import annotations
