@@ -62,13 +62,19 @@ def test_every_fault_is_found_with_its_time_range_and_left_out():
     assert q.to_dict()["bad_channels"] == ["omega_1", "vbat"]
 
 
-def test_a_clean_frame_has_no_findings():
-    frame, stamps = _frame()
+def _clean_frame() -> pd.DataFrame:
+    """The flight of :func:`_frame` without its faults."""
+    frame, _ = _frame()
     clean = frame[frame.index >= 1e9].copy()
     clean["vbat"] = np.linspace(3.9, 3.6, len(clean))
     clean["omega_1"] = clean["omega_2"]
     clean["pwm_4"] = clean["pwm_3"]
     clean["pos_d"] = -0.6
+    return clean
+
+
+def test_a_clean_frame_has_no_findings():
+    clean = _clean_frame()
     q = check_quality(clean, rate_hz=RATE, times_ns=[clean.index.to_numpy()], rotor_diameter=CF2_ROTOR_DIAMETER)
     assert q.findings == () and q.usable.all() and not q.bad_channels
 
@@ -95,12 +101,7 @@ def test_the_earlier_jana_flight_and_nanobench_b6(shared_data):
 
 
 def test_a_rotor_speed_spike_costs_its_rows_and_many_spikes_the_channel():
-    frame, stamps = _frame()
-    clean = frame[frame.index >= 1e9].copy()
-    clean["vbat"] = np.linspace(3.9, 3.6, len(clean))
-    clean["omega_1"] = clean["omega_2"]
-    clean["pwm_4"] = clean["pwm_3"]
-    clean["pos_d"] = -0.6
+    clean = _clean_frame()
     clean.iloc[2000, clean.columns.get_loc("omega_4")] = 6e6   # one eRPM reading of a nano-drone flight
     q = check_quality(clean, rate_hz=RATE, rotor_diameter=CF2_ROTOR_DIAMETER)
     spike = next(f for f in q.findings if f.kind == "spike")

@@ -290,45 +290,30 @@ def check_quality(
                                     f"({stuck.sum() / n_air:.0%} of the airborne time)",
                                     STUCK_ACTIONS.get(channel, "channel not used")))
 
-    for i in range(1, 5):
-        channel = f"omega_{i}"
-        if channel not in frame.columns or channel in bad:
-            continue
-        dropped = airborne & (frame[channel].to_numpy(dtype=float) < DROPOUT_SPEED)
-        if not dropped.any():
-            continue
-        fraction = float(dropped.sum() / n_air)
-        broken = fraction > DROPOUT_BROKEN_FRACTION
-        if broken:
-            bad.add(channel)
-        else:
-            leave_out |= dilate(dropped, margin)
-        findings.append(Finding("dropout", channel, spans(dropped, rate_hz), fraction,
-                                f"{channel} reads zero while motor {i} is driven on {fraction:.1%} of the "
-                                f"airborne rows ({len(spans(dropped, rate_hz))} dropouts)",
-                                f"channel not used: motor {i} through its PWM and the identified motor lag"
-                                if broken else "rows left out"))
-
     speeds = [f"omega_{i}" for i in range(1, 5)]
-    if all(c in frame.columns for c in speeds):
-        W = frame[speeds].to_numpy(dtype=float)
-        for i in range(4):
-            channel = speeds[i]
-            if channel in bad:
-                continue
+    W = frame[speeds].to_numpy(dtype=float) if all(c in frame.columns for c in speeds) else None
+    for i, channel in enumerate(speeds):
+        if channel not in frame.columns:
+            continue
+        x = frame[channel].to_numpy(dtype=float)
+        implausible = {"dropout": airborne & (x < DROPOUT_SPEED)}
+        if W is not None:
             others = np.median(np.delete(W, i, axis=1), axis=1)
-            spiked = airborne & (others > DROPOUT_SPEED) & ~(W[:, i] <= SPIKE_FACTOR * others)
-            if not spiked.any():
+            implausible["spike"] = airborne & (others > DROPOUT_SPEED) & ~(x <= SPIKE_FACTOR * others)
+        for kind, rows in implausible.items():
+            if channel in bad or not rows.any():
                 continue
-            fraction = float(spiked.sum() / n_air)
+            fraction = float(rows.sum() / n_air)
             broken = fraction > DROPOUT_BROKEN_FRACTION
             if broken:
                 bad.add(channel)
             else:
-                leave_out |= dilate(spiked, margin)
-            findings.append(Finding("spike", channel, spans(spiked, rate_hz), fraction,
-                                    f"{channel} reads more than {SPIKE_FACTOR:g} x the other rotors' median on "
-                                    f"{spiked.sum()} airborne row(s) (highest {np.nanmax(W[spiked, i]):.4g} rad/s)",
+                leave_out |= dilate(rows, margin)
+            what = (f"reads zero while motor {i + 1} is driven on {fraction:.1%} of the airborne rows "
+                    f"({len(spans(rows, rate_hz))} dropouts)" if kind == "dropout" else
+                    f"reads more than {SPIKE_FACTOR:g} x the other rotors' median on {rows.sum()} airborne row(s) "
+                    f"(highest {np.nanmax(x[rows]):.4g} rad/s)")
+            findings.append(Finding(kind, channel, spans(rows, rate_hz), fraction, f"{channel} {what}",
                                     f"channel not used: motor {i + 1} through its PWM and the identified motor lag"
                                     if broken else "rows left out"))
 
