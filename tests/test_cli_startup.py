@@ -40,7 +40,7 @@ def test_help_imports_no_numerical_library(argv: list[str]) -> None:
 def test_parser_choices_match_the_registries() -> None:
     from matplotlib.backend_bases import FigureCanvasBase
 
-    from ident.pwa.rates import MOTOR_TIME_CONSTANT, TORQUE_SOURCES
+    from ident.pwa.rates import TORQUE_SOURCES
     from ident.rotor.families import FAMILIES, PUBLISHED
     from ident.vehicle.scenarios import SCENARIOS
     from ident.vehicle.sim import CONTROLLERS
@@ -51,7 +51,6 @@ def test_parser_choices_match_the_registries() -> None:
     assert names.PUBLISHED_MAPS == tuple(PUBLISHED)
     assert names.FLIGHT_SCENARIOS == tuple(SCENARIOS)
     assert names.SIM_CONTROLLERS == CONTROLLERS
-    assert names.RATES_ROTOR_LAG_S == MOTOR_TIME_CONSTANT
     assert names.RATES_TORQUE_SOURCES == TORQUE_SOURCES
     assert names.MAX_RELAX_CELLS == MAX_CELLS
     assert set(numbers.IMAGE_SUFFIXES) <= set(FigureCanvasBase.get_supported_filetypes())

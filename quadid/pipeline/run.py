@@ -73,6 +73,7 @@ from reach.spec import parse_intervals, parse_monitor
 
 from . import rates
 from .figures import plot_flight_thrust, plot_prediction_errors, plot_vehicle
+from .initial_set import initial_set_for
 from .logwork import LogWork, identify_log, process_log
 from .report import render_report
 from .store import RunStore, StepResult
@@ -278,7 +279,9 @@ class _Pipeline:
             plot_vehicle([i.to_dict() for i in idents], self.nominal.J, folder / "inertia-bands.png")
             doc = vehicle.to_dict(self.nominal)
             plot_flight_thrust(list(self.logs.values()), vehicle.rotor, doc["mass_kg"], folder / "flight-thrust.png")
-            return {**doc, "model": "quadrotor-identified.json",
+            delay, delay_from = rates.torque_delay(idents)
+            return {**doc, "model": "quadrotor-identified.json", "torque_delay_s": delay,
+                    "torque_delay_from": delay_from,
                     "rotor_model": "rotor-refined.json", "bands_plot": "inertia-bands.png",
                     "thrust_plot": "flight-thrust.png",
                     "logs_not_identifiable": [{"path": w.path, "reason": w.identification_error}
@@ -295,8 +298,12 @@ class _Pipeline:
 
     def rate_model(self, ingest_step: StepResult, vehicle_step: StepResult) -> tuple[StepResult, dict]:
         params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
-        rotor = load_model(vehicle_step.folder / "rotor-refined.json")
-        lag = vehicle_step.result["actuator_time_constant_s"]
+        vehicle = load_vehicle(str(vehicle_step.folder / "vehicle.json"))
+        try:
+            delay, delay_from = vehicle_step.result["torque_delay_s"], vehicle_step.result["torque_delay_from"]
+        except KeyError as exc:
+            raise IdentError(f"{vehicle_step.folder / 'step.json'}: no {exc} (a vehicle step of an earlier version); "
+                             "run without --resume") from None
         train_paths, val_paths = self._split()
         train_logs, val_logs = [self.logs[p] for p in train_paths], [self.logs[p] for p in val_paths]
         regressors = rates.regressors_for(train_logs + val_logs)
@@ -308,7 +315,7 @@ class _Pipeline:
             designs = []
             for log in logs:
                 try:
-                    d = rates.design([log], rotor, params, lag, offset, regressors)
+                    d = rates.design([log], vehicle, offset, regressors, torque_delay=delay)
                 except FitError as exc:
                     skipped.append({"path": log.meta.source, "reason": str(exc)})
                     continue
@@ -327,7 +334,8 @@ class _Pipeline:
             model = fit.model
             save_model(model, folder / "pwa-rates.json",
                        self._provenance(train_paths + val_paths,
-                                        {"regressors": list(model.regressors), "rotor_lag_s": lag,
+                                        {"regressors": list(model.regressors), "vehicle": vehicle.name,
+                                         "torque_delay_s": delay,
                                          "modes": self.opts.modes, "seed": self.opts.seed,
                                          "refinement": options.to_dict(), "reference_J": list(J)}))
             held, X_held = (val, fit.refined.X_val) if val is not None else (train, fit.refined.X)
@@ -347,11 +355,12 @@ class _Pipeline:
                 "refinement": {**options.to_dict(), "cost_before": fit.refined.cost_before,
                                "cost_after": fit.refined.cost_after},
                 "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped, "inputs": sources,
+                "torque_delay_s": delay, "torque_delay_from": delay_from,
                 "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
             }
 
         step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "options": options.to_dict(),
-                                    "nominal": self.nominal.to_dict()},
+                                    "nominal": self.nominal.to_dict(), "torque_delay_s": delay},
                           {"vehicle": vehicle_step.key, "ingest": ingest_step.key,
                            "train": [self.hashes[p] for p in train_paths],
                            "validation": [self.hashes[p] for p in val_paths]},
@@ -396,31 +405,32 @@ class _Pipeline:
         motors = motor_model_from_maps(load_model(vehicle_step.folder / "rotor-refined.json"),
                                        published_map(DEFAULT_BASE_MAP), vbat, lag)
         opts = self.opts
-        loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None]] = [
+        x0_pwa = initial_set_for(refined, opts.x0)
+        loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None, str]] = [
             (f"paper model ({self.paper.name})", "paper gains (pole placement on its J)",
-             lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None),
+             lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None, opts.x0),
             (f"nominal model ({self.nominal.name})", "gains placed on the nominal J",
-             lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None),
+             lambda mon: verify_nominal(self.nominal, "mc1", opts.x0, mon, opts.period), None, opts.x0),
             ("identified vehicle (rigid body)", f"as flown: firmware rate PID at 500 Hz ({gains_note})",
              lambda mon: verify_firmware(identified, firmware, "mc1", opts.x0, mon, opts.period, motors=motors),
-             vbat),
+             vbat, opts.x0),
             ("refined PWA model (identified)", "paper gains placed on the nominal J",
-             lambda mon: within_command_span(verify_pwa(refined, flown, opts.x0, mon, opts.period,
+             lambda mon: within_command_span(verify_pwa(refined, flown, x0_pwa.x0, mon, opts.period,
                                                         actuator=actuator, controller_name="nominal J"),
-                                             flown, identified), vbat),
+                                             flown, identified), vbat, x0_pwa.x0),
             ("refined PWA model (identified)", "re-designed: poles placed on the identified J and lag",
-             lambda mon: within_command_span(verify_pwa(refined, redesigned, opts.x0, mon, opts.period,
+             lambda mon: within_command_span(verify_pwa(refined, redesigned, x0_pwa.x0, mon, opts.period,
                                                         actuator=actuator, controller_name="identified J"),
-                                             redesigned, identified), vbat),
+                                             redesigned, identified), vbat, x0_pwa.x0),
         ]
 
         def work(folder: Path) -> dict:
             verdicts = []
-            for model_name, controller, analyse, vrange in loops:
+            for model_name, controller, analyse, vrange, x0 in loops:
                 for monitor in opts.monitors:
                     slug = f"{len(verdicts):02d}-" + _slug(f"{model_name}-{controller}-{monitor}")[:60]
                     start = time.perf_counter()
-                    entry = {"model": model_name, "controller": controller, "monitor": monitor,
+                    entry = {"model": model_name, "controller": controller, "monitor": monitor, "x0": x0,
                              "vbat_range": list(vrange) if vrange else None}
                     try:
                         verdict = analyse(monitor)
@@ -446,8 +456,8 @@ class _Pipeline:
             (folder / "actuator.json").write_text(json.dumps(actuator.to_dict(), indent=2) + "\n")
             (folder / "firmware-gains.json").write_text(json.dumps(firmware.to_dict(), indent=2) + "\n")
             (folder / "motors.json").write_text(json.dumps(motors.to_dict(), indent=2) + "\n")
-            (folder / "commands.txt").write_text(verify_commands(opts.nominal, opts.x0, opts.period))
-            return {"verdicts": verdicts, "x0": opts.x0, "period": opts.period,
+            (folder / "commands.txt").write_text(verify_commands(opts.nominal, opts.x0, x0_pwa.x0, opts.period))
+            return {"verdicts": verdicts, "x0": opts.x0, "x0_refined": x0_pwa.to_dict(), "period": opts.period,
                     "as_flown": {"controller": "firmware-pid", "gains": firmware.to_dict(), "gains_source": gains_note,
                                  "model": "identified vehicle (rigid body): identified J, refined rotor map, lag",
                                  "motors": motors.to_dict(),
@@ -464,21 +474,23 @@ class _Pipeline:
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
 
 
-def verify_commands(nominal: str, x0: str, period: float) -> str:
+def verify_commands(nominal: str, x0: str, x0_refined: str, period: float) -> str:
     """``verify/commands.txt``: the identified and refined verdicts re-run from the saved files alone.
+
+    ``x0`` is the initial set of the identified vehicle's verdict, ``x0_refined``
+    the one of the refined model's (inside its domain, :mod:`.initial_set`).
 
     A bash script: it changes to the run folder it lies in, so the run folder
     may be moved, and every word is quoted (:func:`shlex.join`), so no path or
     option can break a command or run one of its own.
     """
-    common = ["--x0", x0, "--period", repr(float(period))]
+    period_opt = ["--period", repr(float(period))]
+    refined = ["--actuator", "verify/actuator.json", "--x0", x0_refined, *period_opt]
     model = "conformance/pwa-refined.json"
     lines = [["quadid", "verify", "vehicle/quadrotor-identified.json", "--rate-controller", "firmware-pid",
-              "--gains", "verify/firmware-gains.json", "--motors", "verify/motors.json", *common],
-             ["quadid", "verify", model, "--controller", str(Path(nominal).resolve()),
-              "--actuator", "verify/actuator.json", *common],
-             ["quadid", "verify", model, "--controller", "vehicle/quadrotor-identified.json", "--lag-aware",
-              "--actuator", "verify/actuator.json", *common]]
+              "--gains", "verify/firmware-gains.json", "--motors", "verify/motors.json", "--x0", x0, *period_opt],
+             ["quadid", "verify", model, "--controller", str(Path(nominal).resolve()), *refined],
+             ["quadid", "verify", model, "--controller", "vehicle/quadrotor-identified.json", "--lag-aware", *refined]]
     return ("# re-run the identified and refined verdicts from the saved models alone: bash verify/commands.txt "
             "(add --monitor ... --json)\n"
             'cd "$(dirname "$0")/.." || exit 1\n'
@@ -605,9 +617,13 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                  f"{r['refinement']['j_ratio'][0]:g}-{r['refinement']['j_ratio'][1]:g} x the {r['reference_J_from']} "
                  f"J, then refined for {r['refinement']['horizon']}-step open-loop prediction; "
                  f"{'a disturbance state estimated over the ' + str(r['mode_selection']['observer_window']) + ' samples before each prediction is held over it' if r['mode_selection']['observer_window'] else 'no disturbance state'}. "
-                 f"Number of modes: {r['mode_selection']['criterion']}. Torques: "
+                 f"Number of modes: {r['mode_selection']['criterion']}. Torques (the vehicle's torque path): "
                  + "; ".join(f"{Path(k).name}: {v['torques']}" + (f" ({v['note']})" if v["note"] else "")
-                             for k, v in r["inputs"].items()) + ". "
+                             for k, v in r["inputs"].items())
+                 + f"; the gyro's delay behind them {1e3 * r['torque_delay_s']:.1f} ms ({r['torque_delay_from']}). "
+                 + f"Baselines: the physics model is the identified vehicle's, open loop (physics) and with the same "
+                   f"disturbance state over {r['errors']['physics_disturbance_window']} samples "
+                   f"(physics_disturbance). "
                  + " ".join(f"{h} step(s): {t['ratio']:.3g} x the constant predictor ({'met' if t['met'] else 'NOT met'}, "
                             f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items()),
          "tables": [{"header": ["model"] + [f"{h}-step error [rad/s]" for h in r["errors"]["horizons"]]
@@ -645,6 +661,7 @@ def _report(doc: dict[str, Any], out: Path) -> None:
     document = {
         "run": doc["run"],
         "verdicts": verdicts,
+        "verdict_note": f"Refined PWA model rows: {doc['verify']['x0_refined']['source']}.",
         "verdict_plots": [{"src": f"verify/{x['plot']}", "alt": f"{x['model']}, {x['controller']}"}
                           for x in verdicts if x.get("plot") and x["monitor"] == doc["run"]["options"]["monitors"][0]],
         "logs": logs,
