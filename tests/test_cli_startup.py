@@ -41,13 +41,14 @@ def test_parser_choices_match_the_registries() -> None:
     from ident.pwa.rates import MOTOR_TIME_CONSTANT, TORQUE_SOURCES
     from ident.rotor.families import FAMILIES, PUBLISHED
     from ident.vehicle.scenarios import SCENARIOS
-    from ident.vehicle.sim import CONTROLLERS
+    from ident.vehicle.sim import CONTROLLERS, LOG_VARIABLES
     from quadid.cli import names
 
     assert names.ROTOR_FAMILIES == tuple(FAMILIES)
     assert names.PUBLISHED_MAPS == tuple(PUBLISHED)
     assert names.FLIGHT_SCENARIOS == tuple(SCENARIOS)
     assert names.SIM_CONTROLLERS == CONTROLLERS
+    assert names.SIM_LOG_VARIABLES == tuple(LOG_VARIABLES)
     assert names.RATES_ROTOR_LAG_S == MOTOR_TIME_CONSTANT
     assert names.RATES_TORQUE_SOURCES == TORQUE_SOURCES
 

@@ -16,9 +16,9 @@ SEED = 5
 
 @pytest.fixture(scope="module")
 def sweep():
-    """Two sweeps (fresh and half-empty battery), PWM 0..65000 in steps of 5000, 0.5 s holds at 20 Hz."""
+    """Two sweeps (fresh and half-empty battery), PWM 0..65000 in steps of 5000, 0.6 s holds at 20 Hz."""
     frame = simulate_thrust_stand(
-        seed=SEED, pwm_levels=range(0, 65001, 5000), initial_socs=(0.9, 0.4), hold_s=0.5
+        seed=SEED, pwm_levels=range(0, 65001, 5000), initial_socs=(0.9, 0.4), hold_s=0.6
     )
     motors = varied_motors(np.random.default_rng([SEED, 7]))
     return table_from_frame(frame), motors
@@ -36,7 +36,7 @@ def _truth_error_n(rmap, table, motors) -> float:
 def test_steady_fit_recovers_the_simulator_cubic(sweep):
     table, motors = sweep
     fit = fit_rotor_stand([table])
-    assert fit.method == "steady"  # 10 samples per level, motors settle in ~2
+    assert fit.method == "steady"  # 12 samples per level, the last ones settled (window of 10 rows)
     assert fit.map.family == "cubic_vmotor"  # the simulator's own family is chosen by validation
     # Truth: F = s_i (c0 + c1 v + c2 v^2 + c3 v^3), the stand weighs sum_i s_i.
     assert _truth_error_n(fit.map, table, motors) < 0.3e-3  # N per motor (full thrust ~0.12 N)

@@ -14,8 +14,9 @@ time stamps of the streams it was built from, and returns
 * the findings, each with its channel, its time ranges and what the fits do
   about it;
 * the rows usable for fits: airborne (every PWM above
-  :data:`MIN_PWM_FRACTION` of full scale and, when the ground is known, the
-  vehicle above it), out of ground effect, no motor saturated, no time gap,
+  :data:`MIN_PWM_FRACTION` of full scale, a dip of one motor below it for at
+  most :data:`MAX_DIP_S` excepted, and, when the ground is known, the vehicle
+  above it), out of ground effect, no motor saturated, no time gap,
   no rotor-speed dropout;
 * the channels not to be used at all (a stuck channel; a rotor-speed channel
   with dropouts on more than :data:`DROPOUT_BROKEN_FRACTION` of the airborne
@@ -43,6 +44,10 @@ PWM_MAX = 65535
 MIN_PWM_FRACTION = 0.15
 #: ... and, when the ground height is known, the vehicle is this far above it [m].
 MIN_HEIGHT = 0.05
+#: A motor below :data:`MIN_PWM_FRACTION` for at most this long between driven rows is a dip, not a landing [s]:
+#: the firmware's D terms on the commander's 100 Hz set points drive single motors to 0 for a few 500 Hz ticks
+#: in flight (196 dips of 2-26 ms in 10 s of a simulated firmware-flown multisine).
+MAX_DIP_S = 0.05
 #: Motors off this long at the start or end of a log: resting on the ground [s].
 MIN_REST_S = 0.2
 #: Ground effect below this many rotor diameters above the ground.
@@ -178,6 +183,10 @@ def airborne_rows(frame: pd.DataFrame, *, min_pwm: float = MIN_PWM_FRACTION * PW
                   min_height: float = MIN_HEIGHT) -> tuple[np.ndarray, float | None]:
     """Rows with every motor driven and, when the ground is known, the vehicle above it.
 
+    A run of rows with a motor below ``min_pwm`` that lasts at most
+    :data:`MAX_DIP_S` and has driven rows on both sides is a dip in flight and
+    counts as driven.
+
     The ground is the median height ``-pos_d`` of the rows with the motors
     not driven before take-off or after landing (runs of at least
     :data:`MIN_REST_S` at the start or the end of the log); a log without
@@ -189,7 +198,7 @@ def airborne_rows(frame: pd.DataFrame, *, min_pwm: float = MIN_PWM_FRACTION * PW
         The mask and the ground height used [m, up], or ``None``.
     """
     pwm = frame[[f"pwm_{i}" for i in range(1, 5)]].to_numpy(dtype=float)
-    driven = np.all(pwm > min_pwm, axis=1)
+    driven = _without_dips(np.all(pwm > min_pwm, axis=1), int(MAX_DIP_S * _rate_of(frame) + 1e-9))
     if "pos_d" not in frame.columns or driven.all():
         return driven, None
     rest = np.zeros(len(driven), dtype=bool)
@@ -202,6 +211,16 @@ def airborne_rows(frame: pd.DataFrame, *, min_pwm: float = MIN_PWM_FRACTION * PW
     height = -frame["pos_d"].to_numpy(dtype=float)
     ground = float(np.median(height[rest]))
     return driven & (height > ground + min_height), ground
+
+
+def _without_dips(driven: np.ndarray, rows: int) -> np.ndarray:
+    """``driven`` with its runs of False of at most ``rows`` rows between True rows set True."""
+    out = driven.copy()
+    edges = np.flatnonzero(np.diff(np.r_[0, (~driven).astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if 0 < a and b < len(out) and b - a <= rows:
+            out[a:b] = True
+    return out
 
 
 def _rate_of(frame: pd.DataFrame) -> float:

@@ -176,6 +176,27 @@ def lag(values: np.ndarray, alpha: float, delay: int) -> np.ndarray:
     return x
 
 
+def alpha_of(time_constant: float, rate_hz: float) -> float:
+    """Fraction of a step covered per sample of a first-order lag with ``time_constant`` [s]."""
+    return float(-np.expm1(-1.0 / (rate_hz * max(time_constant, 1e-9))))
+
+
+def lag_seconds(values: np.ndarray, time_constant: float, dead_time: float, rate_hz: float) -> np.ndarray:
+    """``values`` (rows = samples) through a first-order lag and a dead time given in seconds."""
+    return lag(values, alpha_of(time_constant, rate_hz), int(round(dead_time * rate_hz)))
+
+
+def rotor_thrust(steady_thrust: np.ndarray, time_constant: float, dead_time: float, rate_hz: float) -> np.ndarray:
+    """Thrusts [N] of rotors whose speed follows the steady one through a first-order lag and a dead time.
+
+    A rotor's speed is its state (thrust goes with speed squared), so the lag acts on
+    ``sqrt(F_ss)``: ``F = lag(sqrt(F_ss))**2``, as :func:`ident.rotor.speed.fit_speed_model`
+    fits it on measured speeds and as the simulator flies. Rows are samples at ``rate_hz``.
+    """
+    return lag_seconds(np.sqrt(np.maximum(np.asarray(steady_thrust, dtype=float), 0.0)), time_constant, dead_time,
+                       rate_hz) ** 2
+
+
 def _shifted(mask: np.ndarray, delay: int, fill: Any) -> np.ndarray:
     """``out[i] = mask[i - delay]`` (``fill`` for the first rows)."""
     if not delay:

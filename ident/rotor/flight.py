@@ -2,7 +2,8 @@
 
 From a flight log (PWM per motor, battery voltage, gyro, accelerometer) and a
 base rotor map of known shape (fitted on a thrust stand, or published), with
-the lagged base thrust ``B_i = lag(F_base(pwm_i, vbat))``:
+the lagged base thrust ``B_i = lag(sqrt(F_base(pwm_i, vbat)))^2`` (the rotor speed
+lags, :func:`ident.rotor.fit.rotor_thrust`):
 
 Thrust (body-z specific force; the accelerometer reads ``acc_z = -sum F_i / m``)::
 
@@ -10,8 +11,14 @@ Thrust (body-z specific force; the accelerometer reads ``acc_z = -sum F_i / m``)
 
 (no intercept: a free one absorbs part of gravity, 0.3-4.8 m/s^2 on the real
 jana logs) identifies each motor's thrust gain ``g_i`` over the base map only up to the
-mass ``m``; the lag (``alpha`` per sample, dead time) is chosen by least squares
-over a grid. Rate dynamics, ``J w' + w x J w = tau`` with the mixer geometry
+mass ``m``. The lag (time constant ``T``, dead time ``d`` in whole samples, common to the
+four motors) is chosen by least squares: for every dead time up to :data:`MAX_DEAD_TIME_S`,
+``T`` on a coarse grid refined by a bounded scalar search (the ``alpha`` grid of the thrust
+stand, 22 % apart, was too coarse). The relation is open loop (the controller does not
+read the accelerometer's noise), so the fit is unbiased, but the collective thrust carries
+little of a closed-loop flight's excitation: the interval of ``T`` is a Gauss-Newton one
+with the sensitivities to ``T`` *and* ``d`` (the two trade off: on a firmware-flown chirp a
+grid fit once chose 16 ms + 18 ms for 30 ms + 0), with Newey-West errors. Rate dynamics, ``J w' + w x J w = tau`` with the mixer geometry
 (rotor positions ``(x_i, y_i)``, yaw signs ``s_i``) and ``F_i / m = gamma_i B_i``::
 
     p' = (m/Jx)       sum_i -y_i F_i/m + ((Jy - Jz)/Jx) q r + b_p
@@ -38,6 +45,12 @@ the nominal inertias on the real jana logs): quadid identifies inertias with
 the band-limited estimator of :mod:`ident.vehicle.inertia` and keeps these
 ratios as its baseline. The thrust part gives the gains and lag of the PWM
 path when a log has no rotor speeds.
+
+On a log sampled below the controller's rate (cfclient CSV and NanoBench logs at 100 Hz of a
+500 Hz loop) the PWM samples alias the firmware's high-frequency PWM content, which the
+motors average but the fit sees as noise in its regressors, and ``T`` comes out long (a
+firmware-flown 30 ms vehicle: 45-61 ms at 100 Hz from the same flights that give 27-30 ms
+at 500 Hz; ``python -m benchmarks.motor_lag``).
 """
 
 from __future__ import annotations
@@ -49,16 +62,22 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from scipy.integrate import cumulative_trapezoid
+from scipy.optimize import minimize_scalar
 
 from ident.errors import FitError
 from ident.logs.quality import airborne_rows
 from ident.rotor.estimate import Estimate, hac_ols
 from ident.rotor.map import G0, LagModel, ResidualBound, RotorMap
-from ident.rotor.fit import ALPHA_GRID, lag
+from ident.rotor.fit import alpha_of, rotor_thrust
 
 #: Canonical columns a flight fit needs.
 FLIGHT_COLUMNS = ("gyro_x", "gyro_y", "gyro_z", "acc_z", "pwm_1", "pwm_2", "pwm_3", "pwm_4", "vbat")
-MAX_FLIGHT_DELAY = 10
+#: ``LagModel.source`` of the flight fit's lag: it acts on the rotor speed, ``sqrt`` of the thrust.
+FLIGHT_LAG_SOURCE = "flight thrust (the rotor speed lags)"
+#: Longest dead time searched [s].
+MAX_DEAD_TIME_S = 0.02
+#: Coarse grid of time constants [s] before the bounded refinement.
+COARSE_TIME_CONSTANTS = tuple(float(t) for t in np.geomspace(0.005, 0.4, 24))
 #: Draws of the thrust gains used to propagate their error into the torque estimates.
 GAIN_DRAWS = 40
 #: Accelerometer bias [g] left after the firmware's calibration (the simulator draws 0.005 g). Without an
@@ -80,7 +99,10 @@ class FlightRotorFit:
         Thrust lag fitted on the thrust equation (rows = log samples).
     time_constant
         The lag's first-order time constant [s] with a Gauss-Newton 95 %
-        interval (Newey-West errors); the dead time is ``lag.delay_rows``.
+        interval (Newey-West errors, its trade-off with the dead time included).
+    dead_time
+        The dead time [s] (``lag.delay_rows`` samples) with its Gauss-Newton
+        standard deviation.
     rate_hz
         Sample rate of the frame fitted.
     m_over_J
@@ -108,6 +130,7 @@ class FlightRotorFit:
     mean_gain_per_mass: Estimate
     lag: LagModel
     time_constant: Estimate
+    dead_time: Estimate
     rate_hz: float
     m_over_J: tuple[Estimate, Estimate]
     ktau_m_over_Jz: Estimate
@@ -129,7 +152,8 @@ class FlightRotorFit:
                 "inertia_ratios": [e.to_dict() for e in self.inertia_ratios],
             },
             "physical": {k: v.to_dict() for k, v in self.physical.items()},
-            "lag": {**self.lag.to_dict(), "rate_hz": self.rate_hz, "time_constant_s": self.time_constant.to_dict()},
+            "lag": {**self.lag.to_dict(), "rate_hz": self.rate_hz, "time_constant_s": self.time_constant.to_dict(),
+                    "dead_time_s": self.dead_time.to_dict()},
             "residual_rms": self.residual_rms,
             "rows": self.rows,
             "not_identified": ["c_tau (cancels: the yaw signs sum to zero)"]
@@ -158,20 +182,46 @@ def _erode(mask: np.ndarray, rows: int) -> np.ndarray:
     return mask & ~bad
 
 
-def _time_constant(base_thrust: np.ndarray, alpha: float, delay: int, gains: np.ndarray, residual: np.ndarray,
-                   use: np.ndarray, dt: float) -> Estimate:
-    """Time constant of the thrust lag and its Gauss-Newton interval (the residual on the model's sensitivities)."""
-    if alpha >= 1.0:
-        return Estimate(0.0, float("inf"), "s")
-    T = -dt / np.log1p(-alpha)
+def _fit_lag(base_thrust: np.ndarray, y: np.ndarray, use: np.ndarray, rate_hz: float, max_delay: int
+             ) -> tuple[float, int]:
+    """Least-squares time constant [s] and dead time [rows] of the thrust equation (see the module docstring)."""
+
+    def mse(T: float, delay: int) -> float:
+        x = rotor_thrust(base_thrust, T, delay / rate_hz, rate_hz)[use]
+        coef, *_ = np.linalg.lstsq(x, y[use], rcond=None)
+        return float(np.mean((x @ coef - y[use]) ** 2))
+
+    best = (np.inf, COARSE_TIME_CONSTANTS[0], 0)
+    grid = COARSE_TIME_CONSTANTS
+    for delay in range(max_delay + 1):
+        coarse = [mse(T, delay) for T in grid]
+        k = int(np.argmin(coarse))
+        refined = minimize_scalar(lambda t: mse(t, delay), bounds=(grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]),
+                                  method="bounded", options={"xatol": 1e-5})
+        if refined.fun < best[0]:
+            best = (float(refined.fun), float(refined.x), delay)
+    return best[1], best[2]
+
+
+def _lag_intervals(base_thrust: np.ndarray, T: float, delay: int, gains: np.ndarray, residual: np.ndarray,
+                   use: np.ndarray, rate_hz: float) -> tuple[Estimate, float]:
+    """The time constant with its Gauss-Newton interval and the dead time's standard deviation [s].
+
+    The residual is regressed on the model's sensitivities to the gains, ``T`` and the dead
+    time (one-sample differences), Newey-West errors: the interval of ``T`` includes its trade-off
+    with the dead time.
+    """
     h = 1e-3 * T
 
-    def thrust(t: float) -> np.ndarray:
-        return lag(base_thrust, float(-np.expm1(-dt / t)), delay) @ gains
+    def thrust(t: float, d: int) -> np.ndarray:
+        return rotor_thrust(base_thrust, t, d / rate_hz, rate_hz) @ gains
 
-    sensitivity = (thrust(T + h) - thrust(T - h)) / (2 * h)
-    _, cov, _ = hac_ols(np.column_stack([lag(base_thrust, alpha, delay), sensitivity])[use], residual)
-    return Estimate(float(T), float(np.sqrt(max(cov[4, 4], 0.0))), "s")
+    d_T = (thrust(T + h, delay) - thrust(T - h, delay)) / (2 * h)
+    lo = max(delay - 1, 0)
+    d_d = (thrust(T, delay + 1) - thrust(T, lo)) * rate_hz / (delay + 1 - lo)
+    _, cov, _ = hac_ols(np.column_stack([rotor_thrust(base_thrust, T, delay / rate_hz, rate_hz), d_T, d_d])[use],
+                        residual)
+    return Estimate(float(T), float(np.sqrt(max(cov[4, 4], 0.0))), "s"), float(np.sqrt(max(cov[5, 5], 0.0)))
 
 
 def scaled_map(base: RotorMap, gains: Sequence[float]) -> RotorMap:
@@ -239,24 +289,17 @@ def fit_rotor_flight(
     vbat = frame["vbat"].to_numpy(dtype=float)
     base_thrust = base.thrust(pwm, np.repeat(vbat[:, None], 4, axis=1))
     use = airborne_rows(frame)[0] if mask is None else np.asarray(mask, dtype=bool)
-    use = _erode(use, int(np.ceil(0.1 * rate_hz)) + MAX_FLIGHT_DELAY)
+    max_delay = int(MAX_DEAD_TIME_S * rate_hz + 1e-9)
+    use = _erode(use, int(np.ceil(0.1 * rate_hz)) + max_delay)
     if use.sum() < 50 * window:
         raise FitError(f"only {int(use.sum())} airborne samples: too few for an in-flight rotor fit")
     y = -frame["acc_z"].to_numpy(dtype=float)
 
-    best = (np.inf, 1.0, 0)
-    for alpha in ALPHA_GRID:
-        lagged = lag(base_thrust, alpha, 0)
-        for delay in range(MAX_FLIGHT_DELAY + 1):
-            x = lag(lagged, 1.0, delay)[use]
-            coef, *_ = np.linalg.lstsq(x, y[use], rcond=None)
-            sse = float(np.mean((x @ coef - y[use]) ** 2))
-            if sse < best[0]:
-                best = (sse, alpha, delay)
-    _, alpha, delay = best
-    B = lag(base_thrust, alpha, delay)
+    T, delay = _fit_lag(base_thrust, y, use, rate_hz, max_delay)
+    alpha = alpha_of(T, rate_hz)
+    B = rotor_thrust(base_thrust, T, delay / rate_hz, rate_hz)
     coef, cov, e_thrust = hac_ols(B[use], y[use])
-    time_constant = _time_constant(base_thrust, alpha, delay, coef, e_thrust, use, dt)
+    time_constant, dead_time_std = _lag_intervals(base_thrust, T, delay, coef, e_thrust, use, rate_hz)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     gamma = tuple(Estimate(float(coef[i]), float(std[i]), "1/kg", ACCELEROMETER_BIAS_G * abs(float(coef[i])))
                   for i in range(4))
@@ -312,7 +355,7 @@ def fit_rotor_flight(
             per_motor_bound_n=float(total_g.max()) * G0 / 1000.0 / 4,
         )
         rmap = replace(scaled_map(base, [g.value * mass for g in gamma]), residual=residual,
-                       lag=LagModel(float(alpha), int(delay), "flight thrust"))
+                       lag=LagModel(float(alpha), int(delay), FLIGHT_LAG_SOURCE))
         if inertia is not None:
             jx, jy, jz = (float(v) for v in inertia)
             physical["k_tau"] = ktau.scaled(jz / mass, "N m/N")
@@ -326,8 +369,9 @@ def fit_rotor_flight(
     return FlightRotorFit(
         gain_per_mass=gamma,
         mean_gain_per_mass=mean_gamma,
-        lag=LagModel(float(alpha), int(delay), "flight thrust"),
+        lag=LagModel(float(alpha), int(delay), FLIGHT_LAG_SOURCE),
         time_constant=time_constant,
+        dead_time=Estimate(delay * dt, dead_time_std, "s"),
         rate_hz=float(rate_hz),
         m_over_J=m_over_j,
         ktau_m_over_Jz=ktau,

@@ -64,7 +64,8 @@ class MotorParams:
     torque_coeff
         Reaction torque per thrust ``k`` [N m / N].
     time_constant
-        First-order lag ``T`` of thrust [s].
+        First-order lag ``T`` of the rotor speed [s] (``sqrt`` of the thrust follows
+        ``sqrt`` of the steady thrust).
     rpm_coeff
         ``a`` in ``F = a rpm^2`` [N / rpm^2].
     dead_time

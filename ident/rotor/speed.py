@@ -33,7 +33,7 @@ README; the Bitcraze 2021 thrust stand with the same propellers gives 2.09e-8
 
 Per-motor thrust gains over a base rotor map (:func:`speed_gains`):
 ``g_i = k_f omega_i^2 / F_base(pwm_i, vbat)`` (the base thrust through the
-motor's own lag), the gains the PWM path needs. The accelerometer alone does
+motor's own speed lag, :func:`ident.rotor.fit.rotor_thrust`), the gains the PWM path needs. The accelerometer alone does
 not separate the four (they move together); the rotor speeds do.
 """
 
@@ -48,7 +48,7 @@ from scipy.optimize import minimize_scalar
 
 from ident.errors import FitError
 from ident.rotor.estimate import Estimate, hac_ols
-from ident.rotor.fit import lag
+from ident.rotor.fit import lag, lag_seconds, rotor_thrust
 from ident.rotor.flight import ACCELEROMETER_BIAS_G
 from ident.rotor.map import G0, RotorMap
 from ident.rotor.stand import StandTable, estimate_tare, steady_mask
@@ -65,16 +65,6 @@ WARMUP_S = 0.5
 MAX_LAG_HALF_WIDTH = 0.5
 #: ... nor one more than this factor off the median of the other motors of the log.
 LAG_CONSISTENCY = 2.0
-
-
-def alpha_of(time_constant: float, rate_hz: float) -> float:
-    """Fraction of a step covered per sample of a first-order lag with ``time_constant`` [s]."""
-    return float(-np.expm1(-1.0 / (rate_hz * max(time_constant, 1e-9))))
-
-
-def lag_seconds(values: np.ndarray, time_constant: float, dead_time: float, rate_hz: float) -> np.ndarray:
-    """``values`` (rows = samples) through a first-order lag and a dead time given in seconds."""
-    return lag(values, alpha_of(time_constant, rate_hz), int(round(dead_time * rate_hz)))
 
 
 def speed_drive(base: RotorMap, pwm: np.ndarray, vbat: np.ndarray, motor: int) -> np.ndarray:
@@ -299,7 +289,7 @@ def speed_gains(omega: np.ndarray, pwm: np.ndarray, vbat: np.ndarray | float, ba
     out = []
     for m in models:
         i = m.motor - 1
-        F_base = lag_seconds(base.thrust(pwm[:, i], v, motor=i), m.time_constant.value, m.dead_time, rate_hz)
+        F_base = rotor_thrust(base.thrust(pwm[:, i], v, motor=i), m.time_constant.value, m.dead_time, rate_hz)
         coef, cov, _ = hac_ols(F_base[use][:, None], k_f * omega[use, i] ** 2)
         out.append(Estimate(float(coef[0]), float(np.sqrt(max(cov[0, 0], 0.0))), "1"))
     return tuple(out)

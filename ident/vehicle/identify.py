@@ -13,7 +13,10 @@
    from the accelerometer, the lag from the thrust equation), or the
    description's motor lags when it states them;
 3. the body torques (:func:`ident.vehicle.torque.body_torques`);
-4. the inertias, band-limited (:func:`ident.vehicle.inertia.estimate_inertia`).
+4. the inertias, band-limited (:func:`ident.vehicle.inertia.estimate_inertia`);
+   on the PWM path with the thrust equation's lag, their intervals include the
+   change of ``J`` over the lag's 95 % interval (in the band the torque goes
+   with ``1 / T``: a lag the log hardly determines leaves ``J`` undetermined too).
 
 Everything not identified carries its reason. The result's ``vehicle`` is the
 description completed with what this flight measured (inertias excepted:
@@ -35,7 +38,7 @@ from ident.logs.quality import DataQuality
 from ident.rotor.estimate import Estimate
 from ident.rotor.flight import FlightRotorFit, fit_rotor_flight
 from ident.rotor.map import RotorMap
-from ident.rotor.speed import SpeedModel, fit_thrust_coefficient, speed_gains
+from ident.rotor.speed import MAX_LAG_HALF_WIDTH, SpeedModel, fit_thrust_coefficient, speed_gains
 from ident.vehicle.description import VehicleDescription
 from ident.vehicle.inertia import InertiaEstimate, estimate_inertia
 from ident.vehicle.quadrotor import QuadrotorParams
@@ -44,6 +47,8 @@ from ident.vehicle.torque import (TorquePath, battery_voltage, body_torques, fit
 
 #: Per-motor gains from the accelerometer are used only when each 95 % half-width is within this fraction.
 MAX_GAIN_HALF_WIDTH = 0.05
+#: ``MotorLag.source`` of the lag the thrust equation (accelerometer) gives on the PWM path.
+THRUST_EQUATION = "thrust equation (accelerometer)"
 
 
 @dataclass(frozen=True)
@@ -172,8 +177,20 @@ def _lags_of_pwm_path(description: VehicleDescription, fit: FlightRotorFit | Non
         return tuple(MotorLag(i + 1, Estimate(t, 0.0, "s"), d, "vehicle description")
                      for i, (t, d) in enumerate(zip(description.motor_time_constants, dead)))
     assert fit is not None
-    return tuple(MotorLag(i + 1, fit.time_constant, fit.lag.delay_rows / fit.rate_hz,
-                          "thrust equation (accelerometer)") for i in range(4))
+    return tuple(MotorLag(i + 1, fit.time_constant, fit.dead_time.value, THRUST_EQUATION) for i in range(4))
+
+
+def _lag_alternatives(frame: pd.DataFrame, vehicle: VehicleDescription, quality: DataQuality, rate: float,
+                      lags: tuple[MotorLag, ...]) -> list[np.ndarray]:
+    """PWM-path torques at the ends of the thrust equation's lag interval (none for other lags)."""
+    if not lags or any(lag.source != THRUST_EQUATION for lag in lags):
+        return []
+    out = []
+    for end in (0, 1):
+        T = tuple(max(lag.time_constant.ci[end], 1.0 / rate) for lag in lags)
+        out.append(body_torques(frame, replace(vehicle, motor_time_constants=T), quality, rate_hz=rate,
+                                speed_models=()).torques)
+    return out
 
 
 def _scale_error(kf: Estimate | None, fit: FlightRotorFit | None, path: str) -> float:
@@ -221,6 +238,10 @@ def _pwm_path(fit: FlightRotorFit | None, description: VehicleDescription, base:
                 ["motor lags and gains: no rotor speeds, none in the description, and no thrust-equation fit"])
     notes = []
     lags = _lags_of_pwm_path(description, fit)
+    T = lags[0].time_constant
+    if lags[0].source == THRUST_EQUATION and not T.half_width <= MAX_LAG_HALF_WIDTH * T.value:
+        notes.append(f"motor lag: not determined by this log ({T.value * 1e3:.0f} ms +- "
+                     f"{T.half_width * 1e3:.0f} ms from the thrust equation; the inertias' intervals include it)")
     per_motor = () if fit is None else tuple(fit.physical[f"gain_{i}"] for i in range(1, 5))
     if per_motor and all(g.half_width <= MAX_GAIN_HALF_WIDTH * abs(g.value) for g in per_motor):
         gains: tuple[Estimate | None, ...] = per_motor
@@ -293,10 +314,12 @@ def identify_flight(log: FlightLog, description: VehicleDescription, base: Rotor
     torques = inertia = None
     if lags or models:
         torques = body_torques(frame, vehicle, quality, rate_hz=rate, speed_models=models)
+        alternatives = _lag_alternatives(frame, vehicle, quality, rate, lags)
         try:
             inertia = estimate_inertia(frame[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(dtype=float),
                                        torques.torques, quality.usable, rate_hz=rate,
-                                       torque_scale_error=_scale_error(kf, fit, path))
+                                       torque_scale_error=_scale_error(kf, fit, path),
+                                       torque_alternatives=alternatives)
             notes.extend(f"J{a.axis}: {a.reason}" for a in inertia.axes if a.reason)
         except FitError as exc:
             notes.append(f"Jx, Jy, Jz: {exc}")

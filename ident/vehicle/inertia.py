@@ -23,8 +23,11 @@ where the measured torque explains the measured acceleration
 * The band-passed rows are fitted by least squares with Newey-West errors;
   ``J = 1/slope``. The 95 % interval adds to the statistical half-width the
   band's effect (the largest change of ``J`` when the band moves a quarter
-  octave down or up) and the error of the torques' scale (thrust coefficient
-  or thrust gains, which ``J`` is proportional to).
+  octave down or up), the error of the torques' scale (thrust coefficient
+  or thrust gains, which ``J`` is proportional to) and, when the torques rest
+  on an uncertain model (the PWM path's motor lag: in the band the torque's
+  amplitude goes with ``1 / T``, so ``J`` with ``T``), the largest change of ``J``
+  in the chosen band over the torques at the ends of that model's interval.
 * An axis is identified only when the chosen band's coherence reaches
   :data:`MIN_COHERENCE`, the fit explains at least :data:`MIN_R2` of the
   in-band acceleration with a delay inside the searched range, and the
@@ -44,6 +47,7 @@ same torques (``all_frequency``), the estimator that the closed loop biases.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -115,6 +119,9 @@ class AxisInertia:
     all_frequency
         ``J`` of the all-frequency least-squares fit of the same rows (with
         an intercept), the closed-loop-biased baseline [kg m^2], or ``None``.
+    torque_model_effect
+        Largest change of ``J`` in the chosen band over the alternative torques
+        (the torque model's interval) [kg m^2]; part of the interval.
     bands
         Every candidate band's fit.
     """
@@ -125,6 +132,7 @@ class AxisInertia:
     reason: str | None
     excitation: dict[str, float]
     all_frequency: float | None
+    torque_model_effect: float = 0.0
     bands: tuple[BandFit, ...] = field(repr=False, default=())
 
     @property
@@ -138,6 +146,7 @@ class AxisInertia:
                 "J": None if self.J is None else self.J.to_dict(),
                 "band": None if self.band is None else self.band.to_dict(), "reason": self.reason,
                 "excitation": self.excitation, "all_frequency_J": self.all_frequency,
+                "torque_model_effect_J": self.torque_model_effect,
                 "bands": [b.to_dict() for b in self.bands]}
 
 
@@ -237,6 +246,7 @@ def _all_frequency(tau: np.ndarray, acc: np.ndarray, cpl: np.ndarray) -> float |
 
 def estimate_inertia(rates: np.ndarray, torques: np.ndarray, usable: np.ndarray, *, rate_hz: float,
                      torque_scale_error: float = 0.0,
+                     torque_alternatives: Sequence[np.ndarray] = (),
                      band_lows: tuple[float, ...] = BAND_LOWS) -> InertiaEstimate:
     """Band-limited inertia estimates of the three axes (see the module docstring).
 
@@ -255,6 +265,10 @@ def estimate_inertia(rates: np.ndarray, torques: np.ndarray, usable: np.ndarray,
         Relative 95 % half-width of the torques' common scale (the thrust
         coefficient's or the thrust gains'); ``J`` scales with it, so it is
         added to each interval.
+    torque_alternatives
+        The torques (shape as ``torques``) at the ends of the torque model's
+        uncertainty (e.g. the motor lag's 95 % interval); the largest change
+        of ``J`` they give in the chosen band is added to each interval.
     band_lows
         Lower edges of the candidate one-octave bands [Hz].
 
@@ -265,6 +279,7 @@ def estimate_inertia(rates: np.ndarray, torques: np.ndarray, usable: np.ndarray,
     """
     rates = np.asarray(rates, dtype=float)
     torques = np.asarray(torques, dtype=float)
+    alternatives = [np.asarray(t, dtype=float) for t in torque_alternatives]
     segs = usable_segments(usable, rate_hz)
     if not segs:
         raise FitError(f"no stretch of {MIN_SEGMENT_S:g} s of usable rows for the inertia estimate")
@@ -297,7 +312,11 @@ def estimate_inertia(rates: np.ndarray, torques: np.ndarray, usable: np.ndarray,
                       "band_share_of_torque_variance": float(np.mean(band_tau[best] ** 2) / max(np.mean(centred**2),
                                                                                                   1e-300))}
         neighbours = [fits[j] for j in (best - 1, best + 1) if 0 <= j < len(fits)]
-        systematic = max((abs(n.J - chosen.J) for n in neighbours), default=0.0) + torque_scale_error * abs(chosen.J)
+        model_effect = max((abs(_band_fit([alt[s, k] for s in segs], seg_rate, seg_cpl, chosen.band_hz,
+                                          chosen.coherence, rate_hz)[0].J - chosen.J)
+                            for alt in alternatives), default=0.0)
+        systematic = (max((abs(n.J - chosen.J) for n in neighbours), default=0.0) + torque_scale_error * abs(chosen.J)
+                      + model_effect)
         estimate = Estimate(chosen.J, chosen.std, "kg m^2", float(systematic))
         reason = None
         if not (np.isfinite(chosen.J) and chosen.J > 0):
@@ -316,7 +335,7 @@ def estimate_inertia(rates: np.ndarray, torques: np.ndarray, usable: np.ndarray,
                       f"{100 * estimate.half_width / chosen.J:.0f} % > {100 * MAX_RELATIVE_HALF_WIDTH:.0f} %")
         axes.append(AxisInertia(axis=name, J=None if reason else estimate, band=chosen, reason=reason,
                                 excitation=excitation, all_frequency=_all_frequency(tau_all, acc_all, cpl_all),
-                                bands=tuple(fits)))
+                                torque_model_effect=float(model_effect), bands=tuple(fits)))
     rows = int(sum(s.stop - s.start - 2 * edge for s in segs))
     x, y, z = axes
     return InertiaEstimate(axes=(x, y, z), rows=rows, segments=len(segs), rate_hz=float(rate_hz))

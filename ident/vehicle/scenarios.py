@@ -7,7 +7,7 @@ feed-forward to the position-holding loops; ``"attitude-steps"`` flies angle
 doublets (+-10 deg, 1 s each) in attitude mode; ``"chirp"`` adds
 linear frequency sweeps to the rate references of all three axes at once
 (roll sweeping up, pitch down, yaw up with a different band, so the three
-inputs stay weakly correlated); ``"multisine"`` adds sums of sines with seeded
+inputs stay weakly correlated; yaw at :data:`CHIRP_YAW_SHARE` of the amplitude); ``"multisine"`` adds sums of sines with seeded
 random phases on disjoint frequency sets per axis; ``"figure8"`` follows a
 lemniscate ``p_n = A sin(w t)``, ``p_e = A/2 sin(2 w t)`` with velocity and
 acceleration feed-forward; ``"figure8-multisine"`` adds small rate multisines
@@ -44,6 +44,11 @@ SCENARIOS: dict[str, float] = {
 }
 #: Yaw rate of ``"yaw-spin"`` [rad/s] (the real jana05 flight turns at about -135 deg/s, FRD).
 YAW_SPIN_RATE = float(np.radians(-135.0))
+#: Yaw amplitude of ``"chirp"`` relative to roll and pitch. The firmware's yaw rate loop (kp 120 against 250 on
+#: roll and pitch) follows about half of its reference: a firmware-flown chirp of 1.8 rad/s then turns at up to
+#: 2.1 rad/s, and its yaw torques cover those the paper's rate law asks for at the initial rates ``quadid run``
+#: verifies from (0.8 +- 0.1 rad/s).
+CHIRP_YAW_SHARE = 1.25
 #: Rate excitation amplitude of ``"figure8-multisine"`` [rad/s] (as ``"multisine"``'s, one tenth of its default).
 FIGURE8_EXCITATION = 0.15
 
@@ -117,7 +122,8 @@ def make_scenario(
         Seed of the random phases (``"multisine"``).
     amplitude
         Excitation size: rate amplitude on roll/pitch [rad/s] for
-        ``"rate-steps"``, ``"chirp"``, ``"multisine"`` (yaw gets half),
+        ``"rate-steps"``, ``"multisine"`` (yaw gets half) and ``"chirp"`` (yaw
+        gets :data:`CHIRP_YAW_SHARE` of it),
         angle [rad] for ``"attitude-steps"``, lemniscate size [m] for
         ``"figure8"``, yaw rate [rad/s] for ``"yaw-spin"``.
     period
@@ -197,13 +203,14 @@ def make_scenario(
             rates = (
                 A * w * _chirp(t, t0, end, 0.5, 8.0),
                 A * w * _chirp(t, t0, end, 8.0, 0.5),
-                0.5 * A * w * _chirp(t, t0, end, 0.3, 4.0),
+                CHIRP_YAW_SHARE * A * w * _chirp(t, t0, end, 0.3, 4.0),
             )
             return Setpoint("position", rates=rates, position=home)
 
         return Scenario(
             name, T, chirp,
-            f"rate chirps {A} rad/s: roll 0.5->8 Hz, pitch 8->0.5 Hz, yaw {A / 2} rad/s 0.3->4 Hz, position hold",
+            f"rate chirps {A} rad/s: roll 0.5->8 Hz, pitch 8->0.5 Hz, yaw {CHIRP_YAW_SHARE * A:g} rad/s 0.3->4 Hz, "
+            "position hold",
         )
 
     if name == "multisine":

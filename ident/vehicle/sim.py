@@ -8,8 +8,11 @@ What is simulated
   after every step.
 * Rotors: four :class:`ident.rotor.motors.MotorParams`, each with its own efficiency,
   torque coefficient, lag and rpm constant (:func:`ident.rotor.motors.varied_motors`);
-  thrust from PWM and the *present* battery voltage, first-order lag, PWM held
-  (zero-order) over a controller period and saturated to 0..65535.
+  steady thrust from PWM and the *present* battery voltage, the rotor *speed*
+  following its steady value through a first-order lag (a rotor's inertia is
+  its state: ``sqrt(F_i)``, proportional to the speed, lags ``sqrt(F_ss)``;
+  what :mod:`ident.rotor.speed` fits), PWM held (zero-order) over a controller
+  period and saturated to 0..65535.
 * Outside moments and ground effect (:class:`Disturbances`, off by default):
   a velocity-proportional aerodynamic moment, a constant moment offset, the
   rotors' ground effect; each motor's dead time (``MotorParams.dead_time``)
@@ -18,7 +21,13 @@ What is simulated
   rotor current and draining with the charge drawn.
 * Controller (the "firmware"), one of :data:`CONTROLLERS`:
 
-  - ``"paper"`` (default): :class:`ident.vehicle.control.NestedController` at
+  - ``"firmware-pid"`` (default; what real Crazyflies fly): the Crazyflie firmware's cascaded PID
+    (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`: position
+    and velocity PIDs at 100 Hz, attitude and rate PIDs at 500 Hz, the legacy
+    mixer, X frames only), its motor commands through the firmware's battery
+    compensation and cap (:func:`ident.vehicle.firmware_pid.motor_pwm`) at the
+    measured vbat; a flight starts trimmed (its integrators at the hover's commands).
+  - ``"paper"``: :class:`ident.vehicle.control.NestedController` at
     ``controller_hz`` (500 Hz as the Crazyflie's rate loop; the paper's 100 Hz
     is available with ``controller_hz=100``), with the rate gains of
     :func:`ident.vehicle.control.design_rate` and the outer loops of
@@ -28,12 +37,6 @@ What is simulated
     (:func:`ident.vehicle.quadrotor.allocation_matrix`; if a motor would exceed its
     maximum all are lowered together, as the firmware's thrust capping does),
     then to PWM through the nominal rotor map's inverse at the measured vbat.
-  - ``"firmware-pid"``: the Crazyflie firmware's cascaded PID
-    (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`: position
-    and velocity PIDs at 100 Hz, attitude and rate PIDs at 500 Hz, the legacy
-    mixer), its motor commands through the firmware's battery compensation
-    and cap (:func:`ident.vehicle.firmware_pid.motor_pwm`) at the measured
-    vbat; a flight starts trimmed (its integrators at the hover's commands).
 
   It reads the noisy, biased gyro; attitude, position and velocity come from
   an estimator: true values plus errors, white and fresh every tick for the
@@ -140,7 +143,8 @@ FIRMWARE_MIXERS = {
     "+": "m1 = T + pitch + yaw, m2 = T - roll - yaw, m3 = T - pitch + yaw, m4 = T + roll - yaw",
 }
 
-#: Log variable sets: ``"full"`` (default) and ``"ident"`` (smaller; what identification needs).
+#: Log variable sets: ``"full"`` (default), ``"ident"`` (smaller; what identification needs) and ``"ident-rpm"``
+#: (with the rotor speeds ``rpm.m1..m4`` [rev/min, uint16] of the Crazyflie RPM deck, as the real jana logs).
 LOG_VARIABLES: dict[str, tuple[str, ...]] = {
     "full": (
         "gyro.x(f)", "gyro.y(f)", "gyro.z(f)", "acc.x(f)", "acc.y(f)", "acc.z(f)",
@@ -154,6 +158,12 @@ LOG_VARIABLES: dict[str, tuple[str, ...]] = {
         "gyro.x(f)", "gyro.y(f)", "gyro.z(f)", "acc.x(f)", "acc.y(f)", "acc.z(f)",
         "stabilizer.roll(f)", "stabilizer.pitch(f)", "stabilizer.yaw(f)",
         "motor.m1(H)", "motor.m2(H)", "motor.m3(H)", "motor.m4(H)", "pm.vbat(f)",
+    ),
+    "ident-rpm": (
+        "gyro.x(f)", "gyro.y(f)", "gyro.z(f)", "acc.x(f)", "acc.y(f)", "acc.z(f)",
+        "stabilizer.roll(f)", "stabilizer.pitch(f)", "stabilizer.yaw(f)",
+        "motor.m1(H)", "motor.m2(H)", "motor.m3(H)", "motor.m4(H)",
+        "rpm.m1(H)", "rpm.m2(H)", "rpm.m3(H)", "rpm.m4(H)", "pm.vbat(f)",
     ),
 }
 
@@ -426,7 +436,10 @@ def _rk4(f, y: np.ndarray, h: float) -> np.ndarray:
 
 
 class _Plant:
-    """Rigid body + rotors + battery; state ``(13 quaternion-model states, F_1..F_4, soc)``."""
+    """Rigid body + rotors + battery; state ``(13 quaternion-model states, sqrt(F_1)..sqrt(F_4), soc)``.
+
+    ``sqrt(F_i)`` [sqrt(N)] is rotor ``i``'s speed up to its constant (``F = a rpm^2``).
+    """
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.v = vehicle
@@ -441,26 +454,30 @@ class _Plant:
         c = self.coeffs
         return self.scale * np.maximum(c[:, 0] + v * (c[:, 1] + v * (c[:, 2] + v * c[:, 3])), 0.0)
 
+    @staticmethod
+    def thrusts(y: np.ndarray) -> np.ndarray:
+        """Rotor thrusts ``F_1..F_4`` [N] of a state."""
+        return y[13:17] ** 2
+
     def electrics(self, y: np.ndarray) -> tuple[float, float]:
         b = self.v.battery
-        current = float(b.current(y[13:17]))
+        current = float(b.current(self.thrusts(y)))
         return float(b.voltage(y[17], current)), current
 
     def wrench(self, y: np.ndarray) -> np.ndarray:
         """``(F, tau_phi, tau_theta, tau_psi)`` on the body: rotors (in ground effect) and outside moments."""
         d = self.v.disturbances
         if not d.active:
-            return self.M @ y[13:17]
-        w = self.M @ (y[13:17] * d.ground_factor(float(y[2])))
+            return self.M @ self.thrusts(y)
+        w = self.M @ (self.thrusts(y) * d.ground_factor(float(y[2])))
         w[1:] += d.moment(y[3:6])
         return w
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
         vbat, current = self.electrics(y)
-        F = y[13:17]
         out = np.empty(18)
         out[:13] = quaternion_dynamics(y[:13], self.wrench(y), self.v.params)
-        out[13:17] = (self.steady(vbat) - F) / self.lag
+        out[13:17] = (np.sqrt(self.steady(vbat)) - y[13:17]) / self.lag
         out[17] = self.v.battery.soc_rate(current)
         return out
 
@@ -476,7 +493,7 @@ def simulate_flight(
     nominal: QuadrotorParams = CF21_NOMINAL,
     nominal_motor: MotorParams = MotorParams(),
     rate_gains: RateGains | None = None,
-    controller: str = "paper",
+    controller: str = "firmware-pid",
     firmware_gains: FirmwarePidGains | None = None,
     timing: FlightTiming | None = None,
     initial_rates: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -507,11 +524,13 @@ def simulate_flight(
         :func:`ident.vehicle.control.design_rate_lagged`, keeps the loop damped).
         ``controller="paper"`` only.
     controller
-        ``"paper"``: :class:`ident.vehicle.control.NestedController` (torque
-        commands through the nominal mixer and rotor map); ``"firmware-pid"``:
-        the firmware's cascaded PID (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`,
-        its motor commands through the firmware's battery compensation and
-        cap, :func:`ident.vehicle.firmware_pid.motor_pwm`, at the measured vbat).
+        ``"firmware-pid"`` (default): the firmware's cascaded PID
+        (:class:`ident.vehicle.firmware_cascade.FirmwarePidController`, its motor
+        commands through the firmware's battery compensation and cap,
+        :func:`ident.vehicle.firmware_pid.motor_pwm`, at the measured vbat; its rate
+        loop runs at 500 Hz, X frames only); ``"paper"``:
+        :class:`ident.vehicle.control.NestedController` (torque commands through
+        the nominal mixer and rotor map; any ``controller_hz``, either frame).
     firmware_gains
         The cascade's gains (default the CF2 defaults); ``"firmware-pid"`` only.
     timing
@@ -543,6 +562,9 @@ def simulate_flight(
         raise ValueError(f"unknown controller {controller!r}; known: {', '.join(CONTROLLERS)}")
     if controller == "paper" and firmware_gains is not None or controller != "paper" and rate_gains is not None:
         raise ValueError("rate_gains go with the paper controller, firmware_gains with firmware-pid")
+    if controller == "firmware-pid" and veh.params.config != "X":
+        raise ValueError(f"the firmware's legacy mixer is the X frame's; a {veh.params.config!r} vehicle flies "
+                         "with controller='paper'")
     M_nom = allocation_matrix(replace(nominal, config=veh.params.config))
     plant = _Plant(veh)
 
@@ -555,7 +577,7 @@ def simulate_flight(
     y[17] = veh.initial_soc
     # start in trimmed hover: rotor thrusts that balance weight and torques
     hover = np.linalg.lstsq(plant.M, np.array([veh.params.m * veh.params.g, 0, 0, 0]), rcond=None)[0]
-    y[13:17] = hover
+    y[13:17] = np.sqrt(np.maximum(hover, 0.0))
     y[10:13] = initial_rates
     if controller == "paper":
         fly: _PaperFirmware | _PidFirmware = _PaperFirmware(
@@ -580,7 +602,7 @@ def simulate_flight(
         euler = quaternion_to_euler(quat)
         vel_ned = R @ y[3:6]
         omega = y[10:13]
-        F = y[13:17]
+        F = plant.thrusts(y)
         wrench = plant.wrench(y)
         # sensors (FRD, SI)
         gyro = omega + gyro_bias + np.radians(noise.gyro_std_dps) * rng.standard_normal(3)
@@ -788,9 +810,10 @@ def truth_document(result: FlightResult, log_path: str | Path, log_format: str, 
             "allocation": "(F, tau_phi, tau_theta, tau_psi) = allocation_matrix @ (F_1, F_2, F_3, F_4)",
             "firmware_mixer": FIRMWARE_MIXERS[veh.params.config],
         },
-        "rotor_model": "F_i = thrust_scale * max(0, c0 + c1 v + c2 v^2 + c3 v^3), v = vbat * pwm_i / 65535; "
-        "F_i' = (F_ss - F_i) / time_constant, F_ss from the command of dead_time earlier; tau_i = torque_coeff * F_i; "
-        "rpm_i = sqrt(F_i / rpm_coeff); in ground effect the body feels F_i times the Cheeseman-Bennett factor",
+        "rotor_model": "F_ss = thrust_scale * max(0, c0 + c1 v + c2 v^2 + c3 v^3), v = vbat * pwm_i / 65535, from the "
+        "command of dead_time earlier; the speed lags: s_i' = (sqrt(F_ss) - s_i) / time_constant, F_i = s_i^2; "
+        "tau_i = torque_coeff * F_i; rpm_i = sqrt(F_i / rpm_coeff); in ground effect the body feels F_i times the "
+        "Cheeseman-Bennett factor",
         "battery_model": "vbat = OCV(soc) - R I; I = idle_current + current_coeff * sum F_i^1.5; "
         "soc' = -I / (3600 capacity_ah)",
         "sensors": dict(result.sensors),
@@ -822,7 +845,7 @@ def write_flight(
         the controller rate) or ``"csv"`` (cfclient CSV, decimated to
         ``csv_rate_hz`` as the radio link logs).
     variables
-        ``"full"`` or ``"ident"`` (see :data:`LOG_VARIABLES`).
+        A key of :data:`LOG_VARIABLES`.
     csv_rate_hz
         Row rate of the CSV [Hz] (a divisor of the controller rate).
     truth_every
@@ -946,7 +969,7 @@ def simulate_thrust_stand(
                 current = float(battery.current(F))
                 vbat = float(battery.voltage(soc, current))
                 F_ss = np.array([m.steady_thrust(pwm, vbat) for m in mot]).reshape(4)
-                F = F_ss + (F - F_ss) * np.exp(-dt / lag)
+                F = (np.sqrt(F_ss) + (np.sqrt(F) - np.sqrt(F_ss)) * np.exp(-dt / lag)) ** 2  # the speed lags
                 soc += dt * float(battery.soc_rate(current))
                 t += dt
                 if j % sample_every == sample_every - 1:

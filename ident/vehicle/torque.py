@@ -9,8 +9,9 @@ For each motor of a log (in the vehicle description's motor order):
   first-order lag and dead time (:class:`ident.rotor.speed.SpeedModel`, fitted
   on this log for the motors whose speed is measured and borrowed from them
   for the others);
-* a log without rotor speeds goes the PWM way: ``F_i = g_i lag_i(F_base(pwm_i, vbat))``
-  with the description's base rotor map, per-motor gains, lags and dead times
+* a log without rotor speeds goes the PWM way: ``F_i = g_i lag_i(sqrt(F_base(pwm_i, vbat)))^2``
+  (the rotor speed lags, :func:`ident.rotor.fit.rotor_thrust`) with the description's base
+  rotor map, per-motor gains, lags and dead times
   (a stuck battery-voltage channel is replaced by its flight's median).
 
 The wrench is ``(F, tau_phi, tau_theta, tau_psi) = M (F_1, .., F_4)`` with the
@@ -33,7 +34,8 @@ from ident.errors import FitError
 from ident.logs.flightlog import FlightLog
 from ident.logs.quality import DataQuality, check_quality
 from ident.rotor.map import RotorMap
-from ident.rotor.speed import SpeedModel, borrowed_model, check_lags, fit_speed_model, lag_seconds, speed_drive
+from ident.rotor.fit import rotor_thrust
+from ident.rotor.speed import SpeedModel, borrowed_model, check_lags, fit_speed_model, speed_drive
 from ident.vehicle.description import VehicleDescription, per_motor
 
 #: Canonical columns the vehicle identification reads (those present are taken).
@@ -191,7 +193,7 @@ def body_torques(frame: pd.DataFrame, vehicle: VehicleDescription, quality: Data
         lags = per_motor(vehicle.motor_time_constants, DEFAULT_TIME_CONSTANT)
         dead = per_motor(vehicle.motor_dead_times, 0.0)
         base = vehicle.rotor_map.thrust(pwm, np.repeat(vbat[:, None], 4, axis=1))
-        F = np.column_stack([gains[i] * lag_seconds(base[:, i], lags[i], dead[i], rate_hz) for i in range(4)])
+        F = np.column_stack([gains[i] * rotor_thrust(base[:, i], lags[i], dead[i], rate_hz) for i in range(4)])
         sources = [f"PWM through the rotor map, gain {gains[i]:.3f}, lag {lags[i] * 1e3:.0f} ms"
                    + (f" + {dead[i] * 1e3:.0f} ms" if dead[i] else "") for i in range(4)]
     wrench = F @ vehicle.allocation().T

@@ -15,6 +15,8 @@ FLIGHT_SCENARIOS: tuple[str, ...] = ("hover", "rate-steps", "attitude-steps", "c
                                      "figure8-multisine", "yaw-spin")
 #: :data:`ident.vehicle.sim.CONTROLLERS`.
 SIM_CONTROLLERS: tuple[str, ...] = ("paper", "firmware-pid")
+#: Keys of :data:`ident.vehicle.sim.LOG_VARIABLES`.
+SIM_LOG_VARIABLES: tuple[str, ...] = ("full", "ident", "ident-rpm")
 #: :data:`ident.pwa.rates.MOTOR_TIME_CONSTANT` [s], the rates preset's default rotor lag.
 RATES_ROTOR_LAG_S = 0.03
 #: :data:`ident.pwa.rates.TORQUE_SOURCES`, where the rates preset takes its torques from.

@@ -11,9 +11,9 @@ and the overshoot of the nonlinear loop. JSON::
      "linear_vs_nonlinear_max_abs": ..}
 
 ``quadid simulate --flight SCENARIO -o OUT [--seed N] [--duration S] [--format usd|csv]
-[--variables full|ident] [--mass KG] [--config X|+] [--controller-hz HZ] [--controller paper|firmware-pid]``
-flies a Crazyflie 2.1 in the flight simulator (:mod:`ident.vehicle.sim`; ``--controller``: the paper's
-nested pole placement, the default, or the firmware's cascaded PID) and writes a real uSD binary log
+[--variables full|ident|ident-rpm] [--mass KG] [--config X|+] [--controller-hz HZ] [--controller firmware-pid|paper]``
+flies a Crazyflie 2.1 in the flight simulator (:mod:`ident.vehicle.sim`; ``--controller``: the firmware's
+cascaded PID, the default, or the paper's nested pole placement) and writes a real uSD binary log
 (``usd``, default unless OUT ends in ``.csv``; one record per controller tick)
 or cfclient CSV (about 100 Hz), with
 ``OUT-stem.truth.json`` and ``.truth.parquet`` beside it. JSON: ``{"log": ..,
@@ -30,7 +30,7 @@ from ident.errors import IdentError
 from ident.modelio import load_model
 
 from .modelpath import resolve_model
-from .names import FLIGHT_SCENARIOS, SIM_CONTROLLERS
+from .names import FLIGHT_SCENARIOS, SIM_CONTROLLERS, SIM_LOG_VARIABLES
 from .output import emit_json
 
 DEFAULT_MODEL = "models/crazyflie1-paper.json"
@@ -49,14 +49,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (--flight; default 0)")
     p.add_argument("--duration", type=float, default=None, help="flight time [s] (--flight)")
     p.add_argument("--format", choices=("usd", "csv"), default=None, help="log format (--flight)")
-    p.add_argument("--variables", choices=("full", "ident"), default="full", help="logged variable set (--flight)")
+    p.add_argument("--variables", choices=SIM_LOG_VARIABLES, default="full",
+                   help="logged variable set (--flight; ident-rpm: ident with the RPM deck's rotor speeds)")
     p.add_argument("--mass", type=float, default=0.029, help="true take-off mass [kg] (--flight; default 0.029)")
     p.add_argument("--config", choices=("X", "+"), default="X", help="frame of the simulated vehicle (--flight)")
     p.add_argument("--controller-hz", type=float, default=500.0,
-                   help="controller and logging rate [Hz] (--flight; 500 as the firmware, 100 as the paper)")
-    p.add_argument("--controller", choices=SIM_CONTROLLERS, default="paper",
-                   help="what flies (--flight): the paper's nested pole placement (default) or the firmware's "
-                        "cascaded PID (its rate loop runs at 500 Hz)")
+                   help="controller and logging rate [Hz] (--flight; 500 as the firmware, 100 as the paper; "
+                        "other than 500 only with --controller paper)")
+    p.add_argument("--controller", choices=SIM_CONTROLLERS, default="firmware-pid",
+                   help="what flies (--flight): the firmware's cascaded PID (default; its rate loop runs at 500 Hz, "
+                        "X frame) or the paper's nested pole placement")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)
 
@@ -147,8 +149,11 @@ def _run_flight(args: argparse.Namespace) -> int:
     if not 50.0 <= args.controller_hz <= 2000.0:
         raise SimulateOptionError(f"--controller-hz must be within 50..2000, got {args.controller_hz}")
     if args.controller == "firmware-pid" and args.controller_hz != 500.0:
-        raise SimulateOptionError(f"--controller firmware-pid runs its rate loop at 500 Hz; --controller-hz "
-                                  f"{args.controller_hz:g} does not apply")
+        raise SimulateOptionError(f"--controller firmware-pid (the default) runs its rate loop at 500 Hz; --controller-hz "
+                                  f"{args.controller_hz:g} needs --controller paper")
+    if args.controller == "firmware-pid" and args.config != "X":
+        raise SimulateOptionError(f"--controller firmware-pid (the default) mixes for the X frame; --config "
+                                  f"{args.config} needs --controller paper")
     result = simulate_flight(args.flight, vehicle, seed=args.seed, duration=args.duration,
                              controller_hz=args.controller_hz, controller=args.controller)
     csv_step = max(int(round(result.controller_hz / 100.0)), 1)

@@ -11,7 +11,7 @@ import numpy as np
 
 
 def random_firmware_log(rows: int, seed: int = 0) -> dict[str, np.ndarray]:
-    """Variables of a 500 Hz log in firmware units: float32 gyro (deg/s), acc (g), vbat (V); integer PWM.
+    """Variables of a 500 Hz log in firmware units: float32 gyro (deg/s), acc (g), vbat (V); integer PWM, rpm.
 
     Parameters
     ----------
@@ -23,7 +23,8 @@ def random_firmware_log(rows: int, seed: int = 0) -> dict[str, np.ndarray]:
     Returns
     -------
     dict
-        ``timestamp_us``, ``gyro.x..z``, ``acc.x..z``, ``motor.m1..m4``, ``pm.vbat``.
+        ``timestamp_us``, ``gyro.x..z``, ``acc.x..z``, ``motor.m1..m4``, ``pm.vbat``, ``rpm.m1..m4``
+        (rev/min, as the RPM deck logs them).
     """
     rng = np.random.default_rng(seed)
     log: dict[str, np.ndarray] = {"timestamp_us": 1_000_000 + np.arange(rows, dtype=np.int64) * 2000}
@@ -33,4 +34,6 @@ def random_firmware_log(rows: int, seed: int = 0) -> dict[str, np.ndarray]:
     for k in range(1, 5):
         log[f"motor.m{k}"] = rng.integers(0, 65536, rows)
     log["pm.vbat"] = rng.uniform(3.5, 4.2, rows).astype(np.float32)
+    for k in range(1, 5):
+        log[f"rpm.m{k}"] = rng.integers(0, 30000, rows)
     return log
