@@ -14,13 +14,19 @@ firmware's cascaded PID, as real Crazyflies fly:
   three rate references (validation data, the same vehicle, a later battery
   state, inside the chirp's range of rates and torques, where the rate model is
   valid), likewise;
-* ``cf21-hover.csv``: 6 s position hold, cfclient CSV at 100 Hz without rotor
+* ``cf21-hover.usd``: 6 s position hold, uSD binary v2 at 500 Hz without rotor
   speeds (variable set ``ident``), so that ``quadid run`` exercises the PWM path.
+  Not a cfclient CSV: at its 100 Hz the PWM samples alias the firmware's PWM
+  pattern of the commander's 100 Hz set points (always the same tick of five),
+  and the torques from them are noise 5x the true ones in a hover, which the
+  rate model's refinement, weighing a calm flight as much as an aggressive one,
+  then fits (quadid's errors at 1, 10, 50 steps 0.40, 0.36, 0.45 of the constant
+  predictor's with such a CSV, 0.06, 0.05, 0.11 with this log).
 
 Each log has ``NAME.truth.json`` (true parameters, rotor constants, mixer,
 noise levels and biases, controller) and ``NAME.truth.parquet`` (noise-free
 states; here every 5th controller tick, i.e. 100 Hz, in float32, to keep the
-folder under 2 MB) beside it; see the docstring of :mod:`ident.vehicle.sim`.
+folder near 2 MB) beside it; see the docstring of :mod:`ident.vehicle.sim`.
 
 Run from the repository root: ``python logs/make_samples.py [--controller firmware-pid|paper] [--out DIR]``
 (defaults: the firmware's cascaded PID, into ``logs/``; ``--controller paper`` flies the reference paper's
@@ -46,7 +52,7 @@ HERE = Path(__file__).resolve().parent
 SAMPLES = (
     ("cf21-chirp.usd", "chirp", 1.8, 1, 20.0, 0.95, "usd", "ident-rpm"),
     ("cf21-multisine.usd", "multisine", 1.0, 2, 10.0, 0.85, "usd", "ident-rpm"),
-    ("cf21-hover.csv", "hover", None, 3, 6.0, 0.8, "csv", "ident"),
+    ("cf21-hover.usd", "hover", None, 3, 6.0, 0.8, "usd", "ident"),
 )
 
 

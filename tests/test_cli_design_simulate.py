@@ -95,7 +95,7 @@ def test_simulate_flight_writes_a_log_that_ingest_reads(capsys, tmp_path):
 
 def test_simulate_flight_at_the_papers_100_hz(capsys, tmp_path):
     doc = _json(capsys, ["simulate", "--flight", "hover", "-o", str(tmp_path / "h.usd"), "--duration", "1",
-                         "--controller-hz", "100", "--json"])
+                         "--controller", "paper", "--controller-hz", "100", "--json"])
     assert doc["rows"] == 100
     assert read_log(tmp_path / "h.usd").stream("fixedFrequency").rate_hz == pytest.approx(100.0)
 
@@ -105,16 +105,19 @@ def test_simulate_flight_needs_an_output(capsys):
     assert "-o" in capsys.readouterr().err
 
 
-def test_simulate_flight_with_the_firmware_pid(capsys, tmp_path):
+def test_simulate_flight_with_the_firmware_pid_by_default(capsys, tmp_path):
     out = tmp_path / "f.usd"
-    doc = _json(capsys, ["simulate", "--flight", "hover", "-o", str(out), "--duration", "1", "--controller",
-                         "firmware-pid", "--json"])
+    doc = _json(capsys, ["simulate", "--flight", "hover", "-o", str(out), "--duration", "1", "--variables",
+                         "ident-rpm", "--json"])
     assert doc["controller"] == "firmware-pid" and doc["rows"] == 500
     truth = json.loads((tmp_path / "f.truth.json").read_text())
     assert truth["controller"]["name"] == "firmware-pid"
     assert truth["controller"]["gains"]["rate"]["kp"] == [250.0, 250.0, 120.0]
     assert truth["controller"]["timing"] == {"estimate_every": 2, "estimate_correlation_s": 0.1, "setpoint_hz": 100.0}
-    assert main(["simulate", "--flight", "hover", "-o", str(out), "--controller", "firmware-pid",
-                 "--controller-hz", "100"]) == 1
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "500 Hz" in err
+    # the RPM deck's rotor speeds, as the real jana logs carry them (uint16 rev/min)
+    raw = read_log(out).stream("fixedFrequency").columns
+    assert {c.raw for c in raw} >= {f"rpm.m{i}" for i in range(1, 5)}
+    for extra in (["--controller-hz", "100"], ["--config", "+"]):
+        assert main(["simulate", "--flight", "hover", "-o", str(out), *extra]) == 1
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "--controller paper" in err

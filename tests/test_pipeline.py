@@ -19,7 +19,7 @@ from quadid.pipeline import rates
 from reach.conformance import check_conformance
 
 REPO = Path(__file__).resolve().parents[1]
-LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.csv", "logs/cf21-multisine.usd")
+LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.usd", "logs/cf21-multisine.usd")
 
 
 def _truth(name: str) -> dict:
@@ -68,29 +68,45 @@ def test_identified_inertia_matches_the_truth(doc: dict) -> None:
     J_true = np.array([truth["Jx"], truth["Jy"], truth["Jz"]])
     v = doc["vehicle"]
     J = np.array(v["J"])
-    np.testing.assert_allclose(J, J_true, rtol=0.08)
+    np.testing.assert_allclose(J, J_true, rtol=0.03)
     # the deck's inertia change is seen: the identified model is not the nominal one
     assert np.all(np.array(v["J_ratio_to_nominal"]) > 1.05)
+    # the uSD samples carry rotor speeds: per motor its lag, the thrust coefficient (F = a rpm^2: the motors'
+    # mean a in N/(rad/s)^2) and the gains over the base map, the motors' efficiencies seen through their speeds
+    # (times each motor's rpm constant over the mean, which the common k_f cannot tell apart)
     motors = _truth(LOGS[0])["motors"]
+    a = np.array([m["rpm_coeff"] for m in motors])
+    assert v["thrust_coefficient"]["value"] == pytest.approx(a.mean() * (60 / (2 * np.pi)) ** 2, rel=0.01)
     gains = np.array([g["value"] for g in v["thrust_gains"]])
-    np.testing.assert_allclose(gains, [m["thrust_scale"] for m in motors], rtol=0.03)
+    np.testing.assert_allclose(gains, np.array([m["thrust_scale"] for m in motors]) * a.mean() / a, rtol=0.01)
+    for lag, motor in zip(v["motor_lags"], motors):
+        assert lag["time_constant_s"]["value"] == pytest.approx(motor["time_constant"], rel=0.03)
     true_lag = np.mean([m["time_constant"] for m in motors])
     assert v["actuator_time_constant_s"] == pytest.approx(true_lag, rel=0.35)
     # no vehicle description: the nominal mass is used and the run says so
     assert v["mass_kg"] == pytest.approx(0.029) and v["mass_source"].startswith("not given")
     assert v["J_identified"] == [True, True, True]
     assert all(lo <= j <= hi for j, (lo, hi) in zip(J_true, v["J_ci95"]))
-    assert any("k_f" in n for n in v["not_identified"])  # the sample logs have no rotor speeds
 
 
 def test_each_log_carries_its_data_quality_and_identification(doc: dict, run_dir: Path) -> None:
     for entry in doc["logs"]:
         ident = entry["vehicle"]
-        assert ident["path"] == "PWM" and ident["quality"]["usable_fraction"] > 0.9
+        # the chirp and the multisine log the RPM deck's rotor speeds, the hover does not
+        assert ident["path"] == ("PWM" if entry["path"].endswith("cf21-hover.usd") else "rotor speed")
+        assert ident["quality"]["usable_fraction"] > 0.9
         assert entry["flight_fit"] is not None
-    hover = next(e["vehicle"] for e in doc["logs"] if e["path"].endswith("cf21-hover.csv"))
-    # a position hold excites nothing in band: no inertia from it, and the reason is given
-    assert all(not a["identified"] and a["reason"] for a in hover["inertia"]["axes"])
+    idents = {Path(e["path"]).name: e["vehicle"] for e in doc["logs"]}
+    # the hover goes the PWM way: its lag from the thrust equation, which a position hold hardly determines, and its
+    # inertias with intervals that include the lag's effect (none on the rotor-speed path): each holds the truth or
+    # is not identified, with the reason
+    truth = _truth(LOGS[1])["params"]
+    hover, chirp = idents["cf21-hover.usd"], idents["cf21-chirp.usd"]
+    assert all(lag["source"].startswith("thrust equation") for lag in hover["motor_lags"])
+    for axis, j in zip(hover["inertia"]["axes"], (truth["Jx"], truth["Jy"], truth["Jz"])):
+        assert axis["reason"] or (axis["torque_model_effect_J"] > 0 and
+                                  axis["J"]["ci95"][0] <= j <= axis["J"]["ci95"][1]), axis
+    assert all(a["torque_model_effect_J"] == 0 for a in chirp["inertia"]["axes"])
     html = (run_dir / "report.html").read_text()
     assert "Data quality" in html and "Vehicle identification per log" in html
     described = load_model(run_dir / "vehicle" / "vehicle.json")
@@ -192,29 +208,34 @@ def test_a_folder_of_logs_expands_to_its_flight_logs(tmp_path: Path) -> None:
     from quadid.cli.run import _expand
 
     logs = _expand((str(REPO / "logs"),))
-    assert [Path(p).name for p in logs] == ["cf21-chirp.usd", "cf21-hover.csv", "cf21-multisine.usd"]
+    assert [Path(p).name for p in logs] == ["cf21-chirp.usd", "cf21-hover.usd", "cf21-multisine.usd"]
     (tmp_path / "notes.txt").write_text("not a log")
     with pytest.raises(IdentError, match="no flight log"):
         _expand((str(tmp_path),))
 
 
 def test_the_torque_path_from_a_run_s_vehicle_reproduces_the_true_torques(run_dir: Path) -> None:
-    """``torque_path(log, vehicle.json)``: what the rate models read (PWM path here: no rotor speeds)."""
+    """``torque_path(log, vehicle.json)``: what the rate models read, from the rotor speeds and from the PWMs."""
     from scipy import signal
 
     from ident.vehicle.description import load_vehicle
     from ident.vehicle.sim import load_truth
-    from ident.vehicle.torque import torque_path
+    from ident.vehicle.torque import body_torques, flight_frame, torque_path
 
     vehicle = load_vehicle(str(run_dir / "vehicle" / "vehicle.json"))
     log = REPO / LOGS[2]
+    _, truth = load_truth(log)   # every 5th tick: 100 Hz
     frame, path = torque_path(read_log(log), vehicle, rate_hz=100.0)
     assert path.torques.shape == (len(frame), 3) and path.usable.shape == (len(frame),)
-    assert all(s.startswith("PWM through the rotor map") for s in path.sources)
-    _, truth = load_truth(log)   # every 5th tick: 100 Hz
-    n = min(len(truth), len(frame))
+    assert path.sources == ("measured rotor speed",) * 4
+    # the PWM path of the same flight at its 500 Hz (the vehicle's refined map, gains and lags), seen at 100 Hz
+    fine, rate, quality = flight_frame(read_log(log), vehicle.rotor_diameter)
+    pwm = body_torques(fine, vehicle, quality, rate_hz=rate, speed_models=())
+    assert all(s.startswith("PWM through the rotor map") for s in pwm.sources)
     slow = signal.butter(4, 15.0, fs=100.0, output="sos")
-    for k, name in enumerate(("tau_phi", "tau_theta", "tau_psi")):
-        measured = signal.sosfiltfilt(slow, path.torques[:n, k])
-        true = signal.sosfiltfilt(slow, truth[name].to_numpy()[:n])
-        assert np.corrcoef(measured, true)[0, 1] > 0.98, name
+    for torques in (path.torques, pwm.torques[::5]):
+        n = min(len(truth), len(torques))
+        for k, name in enumerate(("tau_phi", "tau_theta", "tau_psi")):
+            measured = signal.sosfiltfilt(slow, torques[:n, k])
+            true = signal.sosfiltfilt(slow, truth[name].to_numpy()[:n])
+            assert np.corrcoef(measured, true)[0, 1] > 0.98, name

@@ -110,6 +110,6 @@ def test_fit_pwa_static_table_with_comma_lists(tmp_path, capsys):
 
 
 def test_fit_pwa_static_refuses_the_rates_preset(repo_root, capsys):
-    log = repo_root / "logs" / "cf21-hover.csv"
+    log = repo_root / "logs" / "cf21-hover.usd"
     with pytest.raises(FitError, match="--static"):
         _run(["pwa", str(log), "--preset", "rates", "--static"])

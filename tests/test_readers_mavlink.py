@@ -286,18 +286,21 @@ def flight():
 def test_simulated_flight_goes_through_quadid_fit_like_usd(
     flight, tmp_path: Path, fmt: str, capsys: pytest.CaptureFixture[str],
 ) -> None:
+    from dataclasses import replace
+
     from ident.vehicle.sim import write_flight
 
     usd, other = tmp_path / "flight.usd", tmp_path / f"flight.{fmt}"
-    write_flight(flight, usd)
     if fmt == "bin":
         write_dataflash(other, flight_types(flight.log))
     else:
         write_tlog(other, flight_messages(flight.log))
+        # the tlog's SYS_STATUS carries vbat in whole millivolts: the uSD reference gets the same rounding
+        flight = replace(flight, log={**flight.log, "pm.vbat": np.rint(flight.log["pm.vbat"] * 1000.0) / 1000.0})
+    write_flight(flight, usd)
     capsys.readouterr()
     ref, got = _fit_json(usd, capsys), _fit_json(other, capsys)
-    # the tlog's SYS_STATUS carries vbat in whole millivolts: the torques differ by that rounding
-    rtol, atol = (1e-5, 1e-7) if fmt == "bin" else (1e-2, 1e-3)
+    rtol, atol = 1e-5, 1e-7
     assert got["n_modes"] == ref["n_modes"] == 2
     assert got["train_fit_pct"] == pytest.approx(ref["train_fit_pct"], abs=1e-3)
     for m_ref, m_got in zip(ref["modes"], got["modes"]):

@@ -16,6 +16,7 @@ from ident.logs.readers import read_log
 from ident.logs.schema import G0
 from ident.vehicle.sim import (
     CF21_NOMINAL,
+    CONTROLLERS,
     TRUTH_COLUMNS,
     crazyflie21,
     load_truth,
@@ -132,11 +133,13 @@ def test_csv_round_trip_at_100_hz(hover, tmp_path):
 
 
 def test_chirp_excites_all_axes_without_saturating():
-    r = simulate_flight("chirp", seed=2, duration=7.0)
-    tr = r.truth[r.truth.t > 2.5]
-    assert np.all(tr[["gyro_x", "gyro_y", "gyro_z"]].std() > [0.4, 0.4, 0.2])
-    pwm = tr[[f"pwm_{i}" for i in range(1, 5)]].to_numpy()
-    assert np.mean(pwm >= PWM_MAX) < 0.01
+    flights = {c: simulate_flight("chirp", seed=2, duration=7.0, controller=c) for c in CONTROLLERS}
+    for controller, flight in flights.items():
+        tr = flight.truth[flight.truth.t > 2.5]
+        assert np.all(tr[["gyro_x", "gyro_y", "gyro_z"]].std() > [0.4, 0.4, 0.2]), controller
+        pwm = tr[[f"pwm_{i}" for i in range(1, 5)]].to_numpy()
+        assert np.mean(pwm >= PWM_MAX) < 0.01, controller
+    r = flights["paper"]
     # the rates follow the references as the paper's rate loop does once the rotors' first-order
     # lag T is added: J w' = tau_act, T tau_act' = -K_I x_I - K_f w - tau_act, x_I' = w - w_ref
     gains = design_rate(CF21_NOMINAL.J)
@@ -152,12 +155,13 @@ def test_chirp_excites_all_axes_without_saturating():
 
 
 def test_figure8_tracks_and_plus_frame_flies():
-    r = simulate_flight("figure8", seed=1, duration=12.0)
+    """The paper's controller, with the velocity and acceleration feed-forward the firmware's lacks."""
+    r = simulate_flight("figure8", seed=1, duration=12.0, controller="paper")
     tr = r.truth
     assert np.ptp(tr.pos_n) > 1.0 and np.ptp(tr.pos_e) > 0.5
     ref = np.array([r.scenario.setpoint(t).position[:2] for t in tr.t])
     assert np.mean(np.hypot(tr.pos_n - ref[:, 0], tr.pos_e - ref[:, 1])) < 0.25
-    plus = simulate_flight("attitude-steps", crazyflie21(0, config="+"), seed=0, duration=4.0)
+    plus = simulate_flight("attitude-steps", crazyflie21(0, config="+"), seed=0, duration=4.0, controller="paper")
     assert plus.vehicle.params.config == "+"
     roll = plus.truth.roll[(plus.truth.t > 2.7) & (plus.truth.t < 3.0)]
     assert roll.mean() == pytest.approx(np.radians(10), abs=np.radians(1.5))
@@ -178,7 +182,7 @@ def test_thrust_stand_sweep():
     assert df["weight[g]"].diff().abs().max() < 40
 
 
-@pytest.mark.parametrize("name", ["cf21-chirp.usd", "cf21-multisine.usd", "cf21-hover.csv"])
+@pytest.mark.parametrize("name", ["cf21-chirp.usd", "cf21-multisine.usd", "cf21-hover.usd"])
 def test_sample_logs_read_back_and_match_their_truth(repo_root, name):
     path = repo_root / "logs" / name
     doc, truth = load_truth(path)

@@ -79,7 +79,7 @@ def test_the_shipped_descriptions_load():
 def test_run_refuses_a_bad_vehicle_or_mass_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]):
     bad = tmp_path / "v.json"
     bad.write_text(json.dumps({"type": "vehicle", "version": 1, "model": {"name": "x", "spin": ["cw"] * 4}}))
-    log = str(REPO / "logs" / "cf21-hover.csv")
+    log = str(REPO / "logs" / "cf21-hover.usd")
     assert main(["run", log, "--vehicle", str(bad), "--out", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err.strip()
     assert "v.json" in err and "\n" not in err and "Traceback" not in err

@@ -37,7 +37,12 @@ gains add :data:`ACCELEROMETER_BIAS_G` of their value, the accelerometer bias
 that the thrust equation cannot separate without an intercept); those of the
 torque terms also include the error of the thrust gains they are built on
 (propagated by refitting over gains drawn from their estimated distribution).
-They do not include the uncertainty of a given mass or inertia.
+Both also include, as systematic error, what one lag for four motors that
+differ does to them: each motor's lag moved by :data:`MOTOR_LAG_SPREAD` either
+way, the largest changes of the refits added in quadrature over the motors
+(the firmware's strong differential PWM makes this the largest error of the
+per-motor gains: 3 % on a simulated firmware-flown multisine whose motors' lags
+are 28-32 ms). They do not include the uncertainty of a given mass or inertia.
 
 The rate part is a fit over all frequencies, which closed-loop flight biases
 (low-frequency differential thrust that only balances outside moments; 6-56x
@@ -80,6 +85,9 @@ MAX_DEAD_TIME_S = 0.02
 COARSE_TIME_CONSTANTS = tuple(float(t) for t in np.geomspace(0.005, 0.4, 24))
 #: Draws of the thrust gains used to propagate their error into the torque estimates.
 GAIN_DRAWS = 40
+#: How far one motor's lag may be from the common one the fit assumes (relative): on the real jana logs the four
+#: rotor-speed lags of one flight spread over 64-102 ms, the simulator draws them with a 10 % standard deviation.
+MOTOR_LAG_SPREAD = 0.15
 #: Accelerometer bias [g] left after the firmware's calibration (the simulator draws 0.005 g). Without an
 #: intercept it goes into the thrust gains; their intervals add this fraction of the value as systematic error.
 ACCELEROMETER_BIAS_G = 0.005
@@ -300,12 +308,6 @@ def fit_rotor_flight(
     B = rotor_thrust(base_thrust, T, delay / rate_hz, rate_hz)
     coef, cov, e_thrust = hac_ols(B[use], y[use])
     time_constant, dead_time_std = _lag_intervals(base_thrust, T, delay, coef, e_thrust, use, rate_hz)
-    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    gamma = tuple(Estimate(float(coef[i]), float(std[i]), "1/kg", ACCELEROMETER_BIAS_G * abs(float(coef[i])))
-                  for i in range(4))
-    w = np.full(4, 0.25)
-    mean_gamma = Estimate(float(w @ coef), float(np.sqrt(max(w @ cov @ w, 0.0))), "1/kg",
-                          ACCELEROMETER_BIAS_G * abs(float(w @ coef)))
 
     pos, signs = _geometry(config, arm)
     p, q, r = (frame[c].to_numpy(dtype=float) for c in ("gyro_x", "gyro_y", "gyro_z"))
@@ -313,7 +315,7 @@ def fit_rotor_flight(
     starts = starts[(starts + window < len(y)) & use[np.minimum(starts + window, len(y) - 1)]]
     axes = (("p", p, -pos[:, 1], q * r), ("q", q, pos[:, 0], p * r), ("r", r, signs, p * q))
 
-    def rate_fits(gains: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    def rate_fits(B: np.ndarray, gains: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         per_mass = B * gains  # F_i / m
         out = []
         for _, rate, lever, coupling in axes:
@@ -323,20 +325,43 @@ def fit_rotor_flight(
             out.append(hac_ols(regs[starts + window] - regs[starts], rate[starts + window] - rate[starts]))
         return out
 
-    fits = rate_fits(coef[:4])
+    fits = rate_fits(B, coef[:4])
     # The torque regressors carry the thrust gains' estimation error: add the spread of
     # the rate fits over gains drawn from their estimated distribution.
     draws = np.random.default_rng(0).multivariate_normal(coef[:4], cov[:4, :4], size=GAIN_DRAWS)
-    spread = np.std([[f[0][:2] for f in rate_fits(g)] for g in draws], axis=0)  # (3 axes, 2 coef)
+    spread = np.std([[f[0][:2] for f in rate_fits(B, g)] for g in draws], axis=0)  # (3 axes, 2 coef)
+    # One lag for four motors that differ: each motor's lag moved by MOTOR_LAG_SPREAD, the changes in quadrature.
+    rate_values = np.array([f[0][:2] for f in fits])
+    gain_shift, rate_shift = np.zeros(4), np.zeros((3, 2))
+    for i in range(4):
+        worst_gain, worst_rate = np.zeros(4), np.zeros((3, 2))
+        for factor in (1.0 - MOTOR_LAG_SPREAD, 1.0 + MOTOR_LAG_SPREAD):
+            moved = B.copy()
+            moved[:, i] = rotor_thrust(base_thrust[:, i], T * factor, delay / rate_hz, rate_hz)
+            gains_moved, *_ = np.linalg.lstsq(moved[use], y[use], rcond=None)
+            worst_gain = np.maximum(worst_gain, np.abs(gains_moved - coef))
+            worst_rate = np.maximum(worst_rate, np.abs(np.array([f[0][:2] for f in rate_fits(moved, gains_moved)])
+                                                       - rate_values))
+        gain_shift += worst_gain**2
+        rate_shift += worst_rate**2
+    gain_shift, rate_shift = np.sqrt(gain_shift), np.sqrt(rate_shift)
     results, rms = [], {"thrust_m_s2": float(np.sqrt(np.mean(e_thrust**2)))}
     for (name, *_), (c, cov_r, e), extra in zip(axes, fits, spread):
         std_r = np.sqrt(np.maximum(np.diag(cov_r)[:2], 0.0) + extra**2)
         results.append((c, std_r))
         rms[f"{name}_rad_s"] = float(np.sqrt(np.mean(e**2)))
     (cp, sp), (cq, sq), (cr, sr) = results
-    m_over_j = (Estimate(cp[0], sp[0], "1/m^2"), Estimate(cq[0], sq[0], "1/m^2"))
-    ktau = Estimate(cr[0], sr[0], "1/m^2")
-    ratios = (Estimate(cp[1], sp[1], "1"), Estimate(cq[1], sq[1], "1"), Estimate(cr[1], sr[1], "1"))
+    (dp, dq, dr) = rate_shift
+    m_over_j = (Estimate(cp[0], sp[0], "1/m^2", dp[0]), Estimate(cq[0], sq[0], "1/m^2", dq[0]))
+    ktau = Estimate(cr[0], sr[0], "1/m^2", dr[0])
+    ratios = (Estimate(cp[1], sp[1], "1", dp[1]), Estimate(cq[1], sq[1], "1", dq[1]), Estimate(cr[1], sr[1], "1", dr[1]))
+
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    gamma = tuple(Estimate(float(coef[i]), float(std[i]), "1/kg",
+                           ACCELEROMETER_BIAS_G * abs(float(coef[i])) + float(gain_shift[i])) for i in range(4))
+    w = np.full(4, 0.25)
+    mean_gamma = Estimate(float(w @ coef), float(np.sqrt(max(w @ cov @ w, 0.0))), "1/kg",
+                          ACCELEROMETER_BIAS_G * abs(float(w @ coef)))
 
     physical: dict[str, Estimate] = {}
     rmap = None

@@ -15,7 +15,7 @@ from .output import emit_json
 NOMINAL = "models/crazyflie21-nominal.json"
 PAPER = "models/crazyflie1-paper.json"
 #: Sample logs the project ships (what ``quadid run`` with no arguments runs on), relative to the repository.
-SAMPLE_LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.csv", "logs/cf21-multisine.usd")
+SAMPLE_LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.usd", "logs/cf21-multisine.usd")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
