@@ -43,7 +43,7 @@ def test_parser_choices_match_the_registries() -> None:
     from ident.pwa.rates import TORQUE_SOURCES
     from ident.rotor.families import FAMILIES, PUBLISHED
     from ident.vehicle.scenarios import SCENARIOS
-    from ident.vehicle.sim import CONTROLLERS
+    from ident.vehicle.sim import CONTROLLERS, LOG_VARIABLES
     from quadid.cli import names, numbers
     from reach.relax import MAX_CELLS
 
@@ -51,6 +51,7 @@ def test_parser_choices_match_the_registries() -> None:
     assert names.PUBLISHED_MAPS == tuple(PUBLISHED)
     assert names.FLIGHT_SCENARIOS == tuple(SCENARIOS)
     assert names.SIM_CONTROLLERS == CONTROLLERS
+    assert names.SIM_LOG_VARIABLES == tuple(LOG_VARIABLES)
     assert names.RATES_TORQUE_SOURCES == TORQUE_SOURCES
     assert names.MAX_RELAX_CELLS == MAX_CELLS
     assert set(numbers.IMAGE_SUFFIXES) <= set(FigureCanvasBase.get_supported_filetypes())

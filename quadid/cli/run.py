@@ -18,7 +18,7 @@ from .verify import MAX_PERIOD_S
 NOMINAL = "models/crazyflie21-nominal.json"
 PAPER = "models/crazyflie1-paper.json"
 #: Sample logs the project ships (what ``quadid run`` with no arguments runs on), relative to the repository.
-SAMPLE_LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.csv", "logs/cf21-multisine.usd")
+SAMPLE_LOGS = ("logs/cf21-chirp.usd", "logs/cf21-hover.usd", "logs/cf21-multisine.usd")
 #: Most parallel workers and PWA modes the command accepts.
 MAX_WORKERS, MAX_MODES = 256, 20
 

@@ -11,9 +11,9 @@ and the overshoot of the nonlinear loop. JSON::
      "linear_vs_nonlinear_max_abs": ..}
 
 ``quadid simulate --flight SCENARIO -o OUT [--seed N] [--duration S] [--format usd|csv]
-[--variables full|ident] [--mass KG] [--config X|+] [--controller-hz HZ] [--controller paper|firmware-pid]``
-flies a Crazyflie 2.1 in the flight simulator (:mod:`ident.vehicle.sim`; ``--controller``: the paper's
-nested pole placement, the default, or the firmware's cascaded PID) and writes a real uSD binary log
+[--variables full|ident|ident-rpm] [--mass KG] [--config X|+] [--controller-hz HZ] [--controller firmware-pid|paper]``
+flies a Crazyflie 2.1 in the flight simulator (:mod:`ident.vehicle.sim`; ``--controller``: the firmware's
+cascaded PID, the default, or the paper's nested pole placement) and writes a real uSD binary log
 (``usd``, default unless OUT ends in ``.csv``; one record per controller tick)
 or cfclient CSV (about 100 Hz), with
 ``OUT-stem.truth.json`` and ``.truth.parquet`` beside it. JSON: ``{"log": ..,
@@ -31,7 +31,7 @@ from ident.modelio import load_model
 
 from .modelpath import resolve_model
 from .modes import apply_mode
-from .names import FLIGHT_SCENARIOS, SIM_CONTROLLERS
+from .names import FLIGHT_SCENARIOS, SIM_CONTROLLERS, SIM_LOG_VARIABLES
 from .numbers import file_path, image_path, real, seed
 from .output import emit_json
 
@@ -44,7 +44,7 @@ _SCENARIO_ONLY = (("model", "--model", None), ("plot", "--plot", None))
 _FLIGHT_ONLY = (("output", "-o", None), ("seed", "--seed", 0), ("duration", "--duration", None),
                 ("format", "--format", None), ("variables", "--variables", "full"), ("mass", "--mass", 0.029),
                 ("config", "--config", "X"), ("controller_hz", "--controller-hz", 500.0),
-                ("controller", "--controller", "paper"))
+                ("controller", "--controller", "firmware-pid"))
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -61,15 +61,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=real(MIN_DURATION_S, MAX_DURATION_S, unit="s"), default=None,
                    help=f"flight time, {MIN_DURATION_S:g}..{MAX_DURATION_S:g} s (--flight; the scenario's)")
     p.add_argument("--format", choices=("usd", "csv"), default=None, help="log format (--flight)")
-    p.add_argument("--variables", choices=("full", "ident"), default=None, help="logged variable set (--flight; full)")
+    p.add_argument("--variables", choices=SIM_LOG_VARIABLES, default=None,
+                   help="logged variable set (--flight; full; ident-rpm: ident with the RPM deck's rotor speeds)")
     p.add_argument("--mass", type=real(0.0, 1.0, open_lo=True, open_hi=True, unit="kg"), default=None,
                    help="true take-off mass, in (0, 1) kg (--flight; default 0.029)")
     p.add_argument("--config", choices=("X", "+"), default=None, help="frame of the simulated vehicle (--flight; X)")
     p.add_argument("--controller-hz", type=real(50.0, 2000.0, unit="Hz"), default=None,
-                   help="controller and logging rate, 50..2000 Hz (--flight; 500 as the firmware, 100 as the paper)")
+                   help="controller and logging rate, 50..2000 Hz (--flight; 500 as the firmware, 100 as the paper; "
+                        "other than 500 only with --controller paper)")
     p.add_argument("--controller", choices=SIM_CONTROLLERS, default=None,
-                   help="what flies (--flight): the paper's nested pole placement (default) or the firmware's "
-                        "cascaded PID (its rate loop runs at 500 Hz)")
+                   help="what flies (--flight): the firmware's cascaded PID (default; its rate loop runs at 500 Hz, "
+                        "X frame) or the paper's nested pole placement")
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.set_defaults(func=run)
 
@@ -150,8 +152,11 @@ def _run_flight(args: argparse.Namespace) -> int:
     fmt = args.format or ("csv" if Path(args.output).suffix.lower() == ".csv" else "usd")
     vehicle = crazyflie21(args.seed, mass=args.mass, config=args.config)
     if args.controller == "firmware-pid" and args.controller_hz != 500.0:
-        raise OptionError(f"--controller firmware-pid runs its rate loop at 500 Hz; --controller-hz "
-                          f"{args.controller_hz:g} does not apply")
+        raise OptionError(f"--controller firmware-pid (the default) runs its rate loop at 500 Hz; --controller-hz "
+                          f"{args.controller_hz:g} needs --controller paper")
+    if args.controller == "firmware-pid" and args.config != "X":
+        raise OptionError(f"--controller firmware-pid (the default) mixes for the X frame; --config "
+                          f"{args.config} needs --controller paper")
     result = simulate_flight(args.flight, vehicle, seed=args.seed, duration=args.duration,
                              controller_hz=args.controller_hz, controller=args.controller)
     csv_step = max(int(round(result.controller_hz / 100.0)), 1)
