@@ -26,3 +26,20 @@ def shared_data() -> Path:
 def repo_root() -> Path:
     """Path of the repository's top folder (for ``logs/`` and ``models/``)."""
     return REPO
+
+
+@pytest.fixture(scope="session")
+def pwm_vehicle_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A complete vehicle description for the PWM torque path of simulated flights (``fit pwa --vehicle``).
+
+    With it and ``--torques pwm --torque-delay 0`` nothing is identified on the
+    logs, so copies of one flight in formats with and without rotor speeds give
+    the same rate design.
+    """
+    from ident.modelio import save_model
+    from ident.pwa.rates import nominal_vehicle
+    from ident.vehicle.sim import CF21_NOMINAL
+
+    path = tmp_path_factory.mktemp("vehicle") / "vehicle.json"
+    save_model(nominal_vehicle(CF21_NOMINAL, 0.03), path)
+    return path

@@ -9,6 +9,7 @@ numbers they accept and must then print finite gains.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import io
 import json
@@ -35,6 +36,7 @@ OPTIONS = [
     (["run"], "--period", float, 0.0, 10.0, True),
     (["run"], "--seed", int, 0, 2**32 - 1, False),
     (["run"], "--workers", int, 1, 256, False),
+    (["run"], "--mass", float, 1e-4, 1e3, False),
     (["design", "rate"], "--wn", float, 1e-3, 1e4, False),
     (["design", "rate"], "--zeta", float, 1e-3, 100.0, False),
     (["design", "outer"], "--ratio", float, 5.0, 8.0, False),
@@ -48,7 +50,8 @@ OPTIONS = [
     (["fit", "rotor", "d.csv", "--flight"], "--arm", float, 1e-4, 10.0, False),
     (["fit", "rotor", "d.csv", "--flight"], "--rate", float, 0.0, 1e4, True),
     (["fit", "pwa", "d.csv", "--preset", "rates"], "--dt", float, 0.0, 10.0, True),
-    (["fit", "pwa", "d.csv", "--preset", "rates"], "--rotor-lag", float, 0.0, 1.0, False),
+    (["fit", "pwa", "d.csv", "--preset", "rates"], "--torque-delay", float, 0.0, 1.0, False),
+    (["fit", "pwa", "d.csv", "--preset", "rates", "--refine"], "--observer", int, 0, 1000, False),
     (["fit", "pwa", "d.csv", "--preset", "rates"], "--seed", int, 0, 2**32 - 1, False),
     (["fit", "pwa", "d.csv", "--preset", "rates"], "--max-modes", int, 1, 20, False),
     (["fit", "pwa", "d.csv", "--preset", "rates"], "--local-size", int, 2, 100_000, False),
@@ -73,6 +76,24 @@ def _parse(argv: list[str]) -> tuple[object, int | None, str]:
             return build_parser().parse_args(argv), None, err.getvalue()
         except SystemExit as exc:
             return None, exc.code, err.getvalue()
+
+
+def _numeric_options(parser: argparse.ArgumentParser, path: tuple[str, ...]):
+    """(subcommand path, flag) of every option parsed by a number or integer ``type=`` of :mod:`quadid.cli.numbers`."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _numeric_options(sub, (*path, name))
+        elif getattr(action.type, "__name__", "") in ("number", "integer"):
+            yield path, action.option_strings[-1]
+
+
+def test_every_numeric_option_is_fuzzed():
+    def command(words) -> tuple[str, ...]:
+        return tuple(words[:2]) if words[0] == "fit" else (words[0],)
+
+    fuzzed = {(command(prefix), option) for prefix, option, *_ in OPTIONS}
+    assert {(command(path), option) for path, option in _numeric_options(build_parser(), ())} <= fuzzed
 
 
 @pytest.mark.parametrize("prefix, option, kind, lo, hi, open_lo", OPTIONS,

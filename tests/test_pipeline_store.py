@@ -92,7 +92,7 @@ def test_commands_survive_spaces_and_shell_syntax(tmp_path: Path) -> None:
     (run / "verify").mkdir(parents=True)
     nominal = tmp_path / "my models; touch INJECTED3" / "nominal $HOME.json"
     script = run / "verify" / "commands.txt"
-    script.write_text(verify_commands(str(nominal), "p=0.5:0.7,q=-0.8:-0.6", 1.0))
+    script.write_text(verify_commands(str(nominal), "p=0.5:0.7,q=-0.8:-0.6", "p=0.25:0.35,q=-0.4:-0.3", 1.0))
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     fake = bin_dir / "quadid"                     # records the words it is given, one per line, and where
@@ -108,5 +108,6 @@ def test_commands_survive_spaces_and_shell_syntax(tmp_path: Path) -> None:
     assert calls[0][1:5] == ["verify", "vehicle/quadrotor-identified.json", "--rate-controller", "firmware-pid"]
     assert calls[1][1:6] == ["verify", "conformance/pwa-refined.json", "--controller", str(nominal), "--actuator"]
     assert calls[2][4] == "vehicle/quadrotor-identified.json" and "--lag-aware" in calls[2]
-    assert all("p=0.5:0.7,q=-0.8:-0.6" in c for c in calls)
+    assert "p=0.5:0.7,q=-0.8:-0.6" in calls[0]                    # the identified vehicle's initial set
+    assert all("p=0.25:0.35,q=-0.4:-0.3" in c for c in calls[1:])  # the refined model's, inside its domain
     assert not any(tmp_path.rglob("INJECTED*"))

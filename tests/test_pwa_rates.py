@@ -13,6 +13,8 @@ from ident.pwa.rates import RATE_OUTPUTS, RATE_REGRESSORS, lagged_design, nomina
 from ident.logs.readers import read_log
 from ident.vehicle.sim import CF21_NOMINAL, load_truth
 
+#: The sample logs' vehicle as the PWM path sees it (their rotors: 28-32 ms); the samples also log rotor
+#: speeds, which need an identified thrust coefficient, so the tests below ask for the PWM torques.
 SIM_VEHICLE = nominal_vehicle(CF21_NOMINAL, 0.03)
 
 import pandas as pd
@@ -38,7 +40,7 @@ def test_torque_signs_match_rigid_body(sample_logs):
     """The torque path's torques (FRD mixer, rotor lag) match J w' + w x J w of the true motion, sample for sample."""
     doc, truth = load_truth(sample_logs[0])
     J = np.array([doc["vehicle"]["params"][k] for k in ("Jx", "Jy", "Jz")])
-    frame = rate_frame(read_log(sample_logs[0]), SIM_VEHICLE)
+    frame = rate_frame(read_log(sample_logs[0]), SIM_VEHICLE, torque_source="pwm")
     t = truth["t"].to_numpy()
     w = truth[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(dtype=float)
     # the true rates' mean slope over each 10 ms interval, against the interval's mean torque
@@ -54,13 +56,14 @@ def test_torque_signs_match_rigid_body(sample_logs):
 def test_torque_delay_moves_the_torques_by_whole_steps(sample_logs):
     """A delay of one model step gives each interval the torque of the one before (rates unchanged)."""
     log = read_log(sample_logs[0])
-    now, later = rate_frame(log, SIM_VEHICLE), rate_frame(log, SIM_VEHICLE, torque_delay=0.01)
+    now, later = (rate_frame(log, SIM_VEHICLE, torque_source="pwm"),
+                  rate_frame(log, SIM_VEHICLE, torque_source="pwm", torque_delay=0.01))
     assert np.allclose(later["tau_phi"].to_numpy()[1:], now["tau_phi"].to_numpy()[:-1])
     assert np.array_equal(later["p"], now["p"])
 
 
 def test_identified_rate_model_beats_physics_model(sample_logs):
-    train, val = (rate_data([read_log(p)], SIM_VEHICLE) for p in sample_logs)
+    train, val = (rate_data([read_log(p)], SIM_VEHICLE, torque_source="pwm") for p in sample_logs)
     X, Y, _ = rate_design(train)
     Xv, Yv, segv = rate_design(val)
     assert X.shape[1] == len(RATE_REGRESSORS) and Y.shape[1] == len(RATE_OUTPUTS)

@@ -34,9 +34,11 @@ def _as_f32(values: np.ndarray) -> np.ndarray:
     return values.astype(np.float32).astype(np.float64)
 
 
-def _fit_json(path: Path, capsys: pytest.CaptureFixture[str]) -> dict:
-    # torques from the PWMs: the uSD copy also has the rotor speeds, the other formats' copies do not
-    assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--torques", "pwm", "--json"]) == 0
+def _fit_json(path: Path, vehicle: Path, capsys: pytest.CaptureFixture[str]) -> dict:
+    # torques from the PWMs of a given vehicle: the uSD copy also has the rotor speeds, the other formats' copies
+    # do not, and identifying the vehicle on them would differ
+    assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--torques", "pwm", "--vehicle",
+                 str(vehicle), "--torque-delay", "0", "--json"]) == 0
     return json.loads(capsys.readouterr().out)
 
 
@@ -284,7 +286,7 @@ def flight():
 
 @pytest.mark.parametrize("fmt", ["bin", "tlog"])
 def test_simulated_flight_goes_through_quadid_fit_like_usd(
-    flight, tmp_path: Path, fmt: str, capsys: pytest.CaptureFixture[str],
+    flight, tmp_path: Path, fmt: str, pwm_vehicle_file: Path, capsys: pytest.CaptureFixture[str],
 ) -> None:
     from dataclasses import replace
 
@@ -299,7 +301,7 @@ def test_simulated_flight_goes_through_quadid_fit_like_usd(
         flight = replace(flight, log={**flight.log, "pm.vbat": np.rint(flight.log["pm.vbat"] * 1000.0) / 1000.0})
     write_flight(flight, usd)
     capsys.readouterr()
-    ref, got = _fit_json(usd, capsys), _fit_json(other, capsys)
+    ref, got = _fit_json(usd, pwm_vehicle_file, capsys), _fit_json(other, pwm_vehicle_file, capsys)
     rtol, atol = 1e-5, 1e-7
     assert got["n_modes"] == ref["n_modes"] == 2
     assert got["train_fit_pct"] == pytest.approx(ref["train_fit_pct"], abs=1e-3)

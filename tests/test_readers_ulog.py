@@ -129,7 +129,8 @@ def test_random_damage_never_raises_anything_else(
     assert captured.out == "" and captured.err == ""
 
 
-def test_simulated_flight_goes_through_quadid_fit_like_usd(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_simulated_flight_goes_through_quadid_fit_like_usd(tmp_path: Path, pwm_vehicle_file: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
     from ident.vehicle.sim import simulate_flight, write_flight
 
     flight = simulate_flight("rate-steps", seed=3, duration=6.0)
@@ -138,8 +139,9 @@ def test_simulated_flight_goes_through_quadid_fit_like_usd(tmp_path: Path, capsy
     write_ulog(ulg, flight_topics(flight.log))
     docs = []
     for path in (usd, ulg):
-        # torques from the PWMs: the uSD copy also has the rotor speeds, the ULog copy does not
-        assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--torques", "pwm", "--json"]) == 0
+        # torques from the PWMs of a given vehicle: the uSD copy also has the rotor speeds, the ULog copy does not
+        assert main(["fit", "pwa", str(path), "--preset", "rates", "--modes", "2", "--torques", "pwm", "--vehicle",
+                     str(pwm_vehicle_file), "--torque-delay", "0", "--json"]) == 0
         docs.append(json.loads(capsys.readouterr().out))
     ref, got = docs
     assert got["n_modes"] == ref["n_modes"] == 2

@@ -470,7 +470,7 @@ class _Pipeline:
 
         options = {"x0": opts.x0, "monitors": list(opts.monitors), "period": opts.period,
                    "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict(),
-                   "commands": verify_commands(opts.nominal, opts.x0, opts.period)}
+                   "nominal_path": str(Path(opts.nominal).resolve())}     # commands.txt names it
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
 
 
