@@ -40,11 +40,15 @@ def test_torque_signs_match_rigid_body(sample_logs):
     """The torque path's torques (FRD mixer, rotor lag) match J w' + w x J w of the true motion, sample for sample."""
     doc, truth = load_truth(sample_logs[0])
     J = np.array([doc["vehicle"]["params"][k] for k in ("Jx", "Jy", "Jz")])
-    frame = rate_frame(read_log(sample_logs[0]), SIM_VEHICLE, torque_source="pwm")
+    log = read_log(sample_logs[0])
+    frame = rate_frame(log, SIM_VEHICLE, torque_source="pwm")
     t = truth["t"].to_numpy()
     w = truth[["gyro_x", "gyro_y", "gyro_z"]].to_numpy(dtype=float)
-    # the true rates' mean slope over each 10 ms interval, against the interval's mean torque
-    at = lambda tt: np.column_stack([np.interp(tt, t, w[:, i]) for i in range(3)])  # noqa: E731
+    # the frame's rates are the means over the 5 gyro samples (500 Hz) ending at each instant: the slope of
+    # the true rates' block means over each 10 ms interval, against the interval's mean torque
+    h = 1.0 / log.find("gyro_x").rate_hz
+    at = lambda tt: np.mean([np.column_stack([np.interp(tt - i * h, t, w[:, a]) for a in range(3)])  # noqa: E731
+                             for i in range(round(0.01 / h))], axis=0)
     t0 = frame["t"].to_numpy()[:-1] + t[0]
     w0, w1 = at(t0), at(t0 + 0.01)
     tau_body = (w1 - w0) / 0.01 * J + np.cross(w0, w0 * J)

@@ -83,11 +83,12 @@ def test_held_back_jana_flight_beats_every_baseline(jana):
     errors = rates.prediction_errors(fit, train, held, fit.refined.X_val, vehicle.params)
     ratio = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
     # issue 12: at most 1.0x the constant predictor at 10 and 50 steps on the held-back flight (here
-    # about 0.85 / 0.66 / 0.76 at 1 / 10 / 50 steps); the one-step target of 0.75x is not reached
-    assert ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9 and ratio["quadid"][0] < 0.9
+    # about 0.79 / 0.64 / 0.75 at 1 / 10 / 50 steps, 0.85 / 0.66 / 0.76 with point-sampled rates); the one-step
+    # target of 0.75x is not reached
+    assert ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9 and ratio["quadid"][0] < 0.85
     assert errors["targets"]["1"]["at_most"] == 0.75 and errors["targets"]["50"]["met"]
     # the baselines the issue names: ARX on the same regressors and physics (identified vehicle) both lose to
-    # "constant" at 50 steps; the disturbance state helps the physics at every horizon (here 5.7 -> 1.2 at one
+    # "constant" at 50 steps; the disturbance state helps the physics at every horizon (here 6.8 -> 1.2 at one
     # step, 33 -> 15 at 50) but does not make it a predictor: the constrained, refined modes do the rest
     assert ratio["arx"][2] > 1.5 and ratio["physics"][2] > 10.0
     assert np.all(ratio["physics_disturbance"] < ratio["physics"]) and ratio["physics_disturbance"][0] < 2.0

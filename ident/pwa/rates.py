@@ -32,10 +32,20 @@ flights it explains about 90 % of the slow part of the torque that does not
 accelerate the body), so it is a regressor of the rate model when present.
 
 Resampling: logs faster than the model rate (the 500 Hz uSD logs) are put on
-a clock of an integer multiple of the model rate; the rates are taken at the
-model's sample instants and the torques are averaged over each sample
-interval (the mean torque over ``[t_k, t_{k+1})`` is what drives
-``p_k -> p_{k+1}``). Logs at the model rate are used as they are.
+a clock of ``m`` samples per model step. The rate at row ``k`` is the mean
+of the ``m`` gyro samples up to and including ``t_k`` (the block ending at
+``t_k``: causal, and no sample shared with row ``k + 1``'s), not the sample
+at ``t_k`` alone: a 500 Hz gyro carries 50-80 Hz vibration that a point
+sample at 100 Hz aliases into the rate sequence as noise no model can
+predict (the block mean halves it at 60 Hz and takes a quarter of it at
+80 Hz). Its centre lies ``(m - 1) / 2`` native samples before ``t_k``, so
+the torques are moved that much later as well (on top of ``torque_delay``)
+before they are averaged over each interval: for a rigid body the change of
+the rates' block mean from row ``k`` to ``k + 1`` is then the interval mean
+torque over ``J`` up to the torque's curvature within 10 ms (the exact
+weighting is a triangle over two intervals; on the jana flights it moves
+the chosen model's error ratios by at most 0.002). Logs at the model rate
+(``m = 1``) are used as they are.
 """
 
 from __future__ import annotations
@@ -107,11 +117,13 @@ class RateData:
     Attributes
     ----------
     frame
-        Columns ``p, q, r`` [rad/s] at the sample instants, ``tau_phi,
-        tau_theta, tau_psi`` [N m] and ``F`` [N] averaged over each interval,
-        ``vbat`` [V] (NaN when not logged), ``u, v, w`` [m/s] when every
-        flight has them, ``usable`` (every row of the interval usable for
-        fits) and ``segment`` (the flight index).
+        Columns ``t`` [s] (the sample instants), ``p, q, r`` [rad/s] (the
+        mean over the block ending at each instant), ``tau_phi, tau_theta,
+        tau_psi`` [N m] and ``F`` [N] averaged over each interval, ``vbat``
+        [V] (NaN when not logged), ``u, v, w`` [m/s] (at the instants) when
+        every flight has them, ``usable`` (every native row of the rates'
+        block and of the interval usable for fits) and ``segment`` (the
+        flight index). See the module docstring for the timing.
     dt
         Sample time [s].
     sources
@@ -142,6 +154,17 @@ def _delayed(values: np.ndarray, rows: float) -> np.ndarray:
     return (1.0 - frac) * values[lo] + frac * values[hi]
 
 
+def _ending_blocks(values: np.ndarray, sub: int, n: int, fill: bool | None = None) -> np.ndarray:
+    """``(n, sub, ...)``: for each ``k < n`` the rows ``k*sub - sub + 1 .. k*sub`` of ``values``.
+
+    The rows before the first are ``fill`` (``None``: the first row repeated).
+    """
+    head = np.repeat(values[:1], sub - 1, axis=0)
+    if fill is not None:
+        head[...] = fill
+    return np.concatenate([head, values])[: n * sub].reshape(n, sub, *values.shape[1:])
+
+
 def rate_frame(
     log: FlightLog,
     vehicle: VehicleDescription,
@@ -167,7 +190,8 @@ def rate_frame(
         good, else PWM), ``"rotor-speed"`` (an error when no rotor-speed
         channel is usable) or ``"pwm"``.
     torque_delay
-        Delay of the gyro behind the torques [s] (see the module docstring).
+        Delay of the gyro behind the torques [s], on top of the rates' block
+        mean's own (see the module docstring).
 
     Returns
     -------
@@ -198,17 +222,19 @@ def rate_frame(
     n = len(frame) // sub
     if n < 3:
         raise FitError(f"{log.meta.source}: too short for the rates preset ({len(frame)} rows)")
-    wrench = _delayed(np.column_stack([path.thrust, path.torques]), torque_delay * sub / dt)
+    wrench = _delayed(np.column_stack([path.thrust, path.torques]), torque_delay * sub / dt + (sub - 1) / 2)
     blocks = wrench[: n * sub].reshape(n, sub, 4).mean(axis=1)
     take = np.arange(n) * sub
+    rates = _ending_blocks(frame[list(_GYRO.values())].to_numpy(dtype=float), sub, n).mean(axis=1)
+    rates_usable = _ending_blocks(path.usable, sub, n, fill=False).all(axis=1)
     vbat = (frame["vbat"].to_numpy()[: n * sub].reshape(n, sub).mean(axis=1) if "vbat" in frame.columns
             else np.full(n, np.nan))
     out = pd.DataFrame({
         "t": (frame.index.to_numpy()[take] - frame.index[0]) * 1e-9,
-        **{name: frame[col].to_numpy()[take] for name, col in _GYRO.items()},
+        **{name: rates[:, i] for i, name in enumerate(_GYRO)},
         "tau_phi": blocks[:, 1], "tau_theta": blocks[:, 2], "tau_psi": blocks[:, 3], "F": blocks[:, 0],
         "vbat": vbat,
-        "usable": path.usable[: n * sub].reshape(n, sub).all(axis=1),
+        "usable": path.usable[: n * sub].reshape(n, sub).all(axis=1) & rates_usable,
     })
     velocity = body_velocity(frame.iloc[take])
     if velocity is not None:
