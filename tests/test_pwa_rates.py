@@ -52,9 +52,13 @@ def test_torque_signs_match_rigid_body(sample_logs):
     t0 = frame["t"].to_numpy()[:-1] + t[0]
     w0, w1 = at(t0), at(t0 + 0.01)
     tau_body = (w1 - w0) / 0.01 * J + np.cross(w0, w0 * J)
+    # the torques moved by the block's half-width match best: 4 ms (two samples) less or more match worse
+    shifted = [rate_frame(log, SIM_VEHICLE, torque_source="pwm", torque_delay=d) for d in (-2 * h, 2 * h)]
     for axis, name in enumerate(("tau_phi", "tau_theta")):  # roll and pitch are well excited by the chirp
         r = np.corrcoef(tau_body[:, axis], frame[name].to_numpy()[:-1])[0, 1]
         assert r > 0.8, (axis, r)
+        for other in shifted:
+            assert np.corrcoef(tau_body[:, axis], other[name].to_numpy()[:-1])[0, 1] < r, (axis, r)
 
 
 def test_torque_delay_moves_the_torques_by_whole_steps(sample_logs):
