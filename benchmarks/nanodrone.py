@@ -35,11 +35,21 @@ Models (every one gets only the state at ``i`` and the rotor speeds):
   velocity and attitude predicted along the window from the state at ``i``
   by the rigid body's translational equations (thrust from the rotor speeds,
   linear drag fitted on the training flights); no disturbance state, since the
-  protocol gives no measurements before ``i``.
+  protocol gives no measurements before ``i``. Each mode's torque gain is
+  ``lambda dt / J'``: ``J'`` within 0.5-2x the inertia quadid's band-limited
+  estimator finds on the training flights (:func:`identified_inertia`),
+  ``lambda`` the torques' reliability there (the share of their variance that is
+  not eRPM noise, :func:`ident.pwa.refine.torque_reliability`: the
+  errors-in-variables attenuation of a prediction gain). The modes are refined
+  for 10 and for 50 steps (:data:`REFINE_HORIZONS`); the validation flight
+  chooses the refinement horizon and the number of modes.
 
-Run: ``python -m benchmarks.nanodrone [--train FILE... --test FILE... --validate FILE] [--json]``.
-``--json`` prints ``{"horizons": [1, 10, 50], "models": {NAME: {"omega_error": [...],
-"ratio_to_constant": [...]}}}``.
+Run: ``python -m benchmarks.nanodrone [--train FILE... --test FILE... --validate FILE] [--j-from
+identified|published] [--no-attenuation] [--json]``. ``--json`` prints ``{"horizons": [1, 10, 50],
+"models": {NAME: {"omega_error": [...], "ratio_to_constant": [...]}}, "reference_J": {"J", "from",
+"published", "notes", "torque_reliability"}, "quadid": {"modes", "refine_horizon", "mode_physics",
+"ratio_to_constant_per_flight"}}`` (``mode_physics`` as :func:`ident.pwa.refine.mode_physics` against
+``reference_J.J``: its ``J_ratio`` is ``J' / (lambda J)``).
 """
 
 from __future__ import annotations
@@ -59,9 +69,10 @@ from ident.pwa.baselines import ConstantRates, PhysicsRates, fit_arx
 from ident.pwa.fit import identify_pwa
 from ident.pwa.model import PWAModel
 from ident.pwa.rates import BODY_VELOCITY, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
-from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
+from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes, torque_reliability
 from ident.rotor.map import published_map
 from ident.vehicle.description import VehicleDescription
+from ident.vehicle.inertia import estimate_inertia
 from ident.vehicle.quadrotor import QuadrotorParams, quaternion_to_rotation
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights" / "nanodrone"
@@ -85,6 +96,8 @@ BENCHMARK_VEHICLE = VehicleDescription(
              "arm": BENCHMARK_SOURCE, "rotor_diameter": "assumed: 55 mm (Crazyflie 2.1 Brushless propellers)",
              "rotor_map": "published: firmware_cf21_legacy (shape of the command only)"})
 DT = 0.01
+#: The rollout lengths the modes are refined for (one model each; the validation flight chooses) [steps].
+REFINE_HORIZONS = (10, 50)
 REGRESSORS = RATE_REGRESSORS + BODY_VELOCITY
 
 
@@ -200,28 +213,62 @@ def _full_state_errors(sim: FullState, flights: list[Flight], horizons=HORIZONS)
     return np.array([np.concatenate(n).mean() for n in norms])
 
 
+def identified_inertia(flights: list[Flight]) -> tuple[tuple[float, float, float], list[str]]:
+    """The inertias the torque gains are held around: quadid's band-limited estimate on the training flights.
+
+    :func:`ident.vehicle.inertia.estimate_inertia` on the flights' usable rows (no segment spans two flights);
+    per axis its best band's ``J`` (the band of highest torque-acceleration coherence), also where the
+    estimator's own criteria for calling the axis identified are not met (said so in the description), and the
+    published value where that band gives no positive ``J``.
+
+    Returns
+    -------
+    J, notes
+        ``(Jx, Jy, Jz)`` [kg m^2] and per axis where it comes from.
+    """
+    X = np.vstack([f.X for f in flights])
+    usable = np.concatenate([f.usable & (np.arange(len(f.X)) < len(f.X) - 1) for f in flights])
+    estimate = estimate_inertia(X[:, :3], X[:, 3:6], usable, rate_hz=1.0 / DT)
+    J, notes = [], []
+    for axis, published in zip(estimate.axes, BENCHMARK_PARAMS.J):
+        band = axis.band
+        if band is None or not (np.isfinite(band.J) and band.J > 0):
+            J.append(float(published))
+            notes.append(f"J{axis.axis} published ({axis.reason})")
+            continue
+        J.append(float(band.J))
+        notes.append(f"J{axis.axis} {band.J / published:.2f} x published, band {band.band_hz[0]:.1f}-"
+                     f"{band.band_hz[1]:.1f} Hz, coherence {band.coherence:.2f}"
+                     + ("" if axis.identified else f" (not identified by the estimator's criteria: {axis.reason})"))
+    return (J[0], J[1], J[2]), notes
+
+
 def fit_quadid(train: list[Flight], validate: list[Flight], translation: Translation, bounds: PhysicalBounds,
-               max_modes: int, log=print) -> tuple[FullState, int]:
-    """Clustering, physical refinement for 50 steps; the number of modes is the fewest whose validation score
-    (the largest of the error ratios to the constant predictor at 1, 10, 50 steps) is within 5 % of the best."""
+               max_modes: int, log=print) -> tuple[FullState, int, int]:
+    """Clustering and physical refinement for each refinement horizon of :data:`REFINE_HORIZONS`; the number of
+    modes and the refinement horizon are those whose validation score (the largest of the error ratios to the
+    constant predictor at 1, 10, 50 steps) is within 5 % of the best, fewest modes first, then the best score."""
     X, Y, seg = _stack(train, usable_only=True)
     const = _constant_errors(validate)
     fits = {}
     for k in range(1, max_modes + 1):
-        t0 = time.process_time()
         clustering = identify_pwa(X, Y, n_modes=k, regressors=REGRESSORS, outputs=RATE_OUTPUTS, dt=DT)
-        refined = refine_modes(clustering.model, X, Y, seg, bounds=bounds, horizon=50, stride=10,
-                               observer_window=None, max_nfev=40)
-        sim = FullState(refined.model, translation)
-        ratio = _full_state_errors(sim, validate) / const
-        fits[k] = (float(ratio.max()), sim)
-        physics = ", ".join(f"radius {m['spectral_radius']:.3f}, J/J_published {np.round(m['J_ratio'], 2).tolist()}"
-                            for m in mode_physics(refined.model, bounds.J))
-        log(f"  quadid {k} mode(s): validation ratios {np.round(ratio, 3).tolist()}; {physics} "
-            f"({time.process_time() - t0:.0f} s CPU)")
+        for horizon in REFINE_HORIZONS:
+            t0 = time.process_time()
+            refined = refine_modes(clustering.model, X, Y, seg, bounds=bounds, horizon=horizon, stride=10,
+                                   observer_window=None, max_nfev=40)
+            sim = FullState(refined.model, translation)
+            ratio = _full_state_errors(sim, validate) / const
+            fits[(k, horizon)] = (float(ratio.max()), sim)
+            physics = ", ".join(f"radius {m['spectral_radius']:.3f}, J/J_published "
+                                f"{np.round(np.asarray(m['implied_J']) / BENCHMARK_PARAMS.J, 2).tolist()}"
+                                for m in mode_physics(refined.model, bounds.J))
+            log(f"  quadid {k} mode(s), refined for {horizon} steps: validation ratios "
+                f"{np.round(ratio, 3).tolist()}; {physics} ({time.process_time() - t0:.0f} s CPU)")
     best = min(score for score, _ in fits.values())
-    k = min(k for k, (score, _) in fits.items() if score <= 1.05 * best)
-    return fits[k][1], k
+    k, horizon = min((key for key, (score, _) in fits.items() if score <= 1.05 * best),
+                     key=lambda key: (key[0], fits[key][0]))
+    return fits[(k, horizon)][1], k, horizon
 
 
 def _constant_errors(flights: list[Flight]) -> np.ndarray:
@@ -232,8 +279,15 @@ def _constant_errors(flights: list[Flight]) -> np.ndarray:
 
 
 def benchmark(train_paths: list[Path], test_paths: list[Path], validate_paths: list[Path], max_modes: int = 2,
-              bounds: PhysicalBounds = PhysicalBounds(tuple(BENCHMARK_PARAMS.J.tolist())), log=print) -> dict:
-    """The benchmark's table: every model's angular-velocity error at 1, 10, 50 steps and its ratio to constant."""
+              j_from: str = "identified", j_ratio: tuple[float, float] = (0.5, 2.0),
+              damping: tuple[float, float] = (0.1, 10.0), attenuation: bool = True, log=print) -> dict:
+    """The benchmark's table: every model's angular-velocity error at 1, 10, 50 steps and its ratio to constant.
+
+    Each quadid mode's torque gain is ``lambda dt / J'`` with ``J'`` within ``j_ratio`` of the reference ``J``
+    (``"identified"`` on the training flights, :func:`identified_inertia`, or ``"published"``) and, with
+    ``attenuation``, ``lambda`` the torques' reliability on the training flights
+    (:func:`ident.pwa.refine.torque_reliability`; else 1); each rate's damping within ``damping``.
+    """
     train = [load(p) for p in train_paths]
     validate = [load(p) for p in validate_paths]
     test = [load(p) for p in test_paths]
@@ -246,14 +300,29 @@ def benchmark(train_paths: list[Path], test_paths: list[Path], validate_paths: l
     table = horizon_table({"constant": ConstantRates(base_regs), "arx": arx,
                            "physics": PhysicsRates(BENCHMARK_PARAMS, base_regs, DT)},
                           Xt[:, :6], Yt, baseline="constant", segments=segt, max_windows=10**7)
-    sim, k = fit_quadid(train, validate, translation, bounds, max_modes, log)
+    published = tuple(BENCHMARK_PARAMS.J.tolist())
+    J, notes = identified_inertia(train) if j_from == "identified" else (published, ["published"] * 3)
+    log(f"reference J ({j_from}): {np.round(np.asarray(J) * 1e6, 2).tolist()} e-6 kg m^2 (published "
+        f"{np.round(np.asarray(published) * 1e6, 2).tolist()}); " + "; ".join(notes))
+    reliability = torque_reliability(X[:, 3:6], X[:, [0, 1, 2, 6, 7, 8]], seg) if attenuation else np.ones(3)
+    gain_J = tuple((np.asarray(J) / reliability).tolist())
+    log(f"torque reliability (errors-in-variables attenuation of the gains) {np.round(reliability, 3).tolist()}")
+    sim, k, horizon = fit_quadid(train, validate, translation, PhysicalBounds(gain_J, j_ratio, damping), max_modes,
+                                 log)
     ours = _full_state_errors(sim, test)
+    per_flight = {f.name: (_full_state_errors(sim, [f]) / _constant_errors([f])).tolist() for f in test}
+    for name, ratio in per_flight.items():
+        log(f"  quadid on {name}: {np.round(ratio, 3).tolist()} x constant")
     const = np.asarray(table["constant"]["omega_error"])
     models = {name: {"omega_error": e["omega_error"], "ratio_to_constant": e["ratio_to_constant"]}
               for name, e in table.items()}
     models["quadid"] = {"omega_error": ours.tolist(), "ratio_to_constant": (ours / const).tolist()}
-    log(f"quadid: {k} mode(s)")
-    return {"horizons": list(HORIZONS), "models": models}
+    log(f"quadid: {k} mode(s), refined for {horizon} steps")
+    return {"horizons": list(HORIZONS), "models": models,
+            "reference_J": {"J": list(J), "from": j_from, "published": list(published), "notes": notes,
+                            "torque_reliability": reliability.tolist()},
+            "quadid": {"modes": k, "refine_horizon": horizon, "mode_physics": mode_physics(sim.model, J),
+                       "ratio_to_constant_per_flight": per_flight}}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -263,10 +332,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--validate", nargs="+", type=Path,
                     help=f"held-back training flights for choosing the number of modes [{VALIDATE}]")
     ap.add_argument("--max-modes", type=int, default=2, help="largest number of modes tried [2]")
+    ap.add_argument("--j-from", choices=("identified", "published"), default="identified",
+                    help="the inertia the torque gains are held around: quadid's band-limited estimate on the "
+                         "training flights or the benchmark's published one [identified]")
     ap.add_argument("--j-ratio", nargs=2, type=float, default=(0.5, 2.0), metavar=("LO", "HI"),
-                    help="each mode's implied inertia within [LO, HI] x the published one [0.5 2]")
+                    help="each mode's implied inertia within [LO, HI] x the reference one [0.5 2]")
     ap.add_argument("--damping", nargs=2, type=float, default=(0.1, 10.0), metavar=("LO", "HI"),
                     help="each rate's damping rate within [LO, HI] 1/s [0.1 10]")
+    ap.add_argument("--no-attenuation", action="store_true",
+                    help="torque gains around dt / J alone, without the torques' reliability factor")
     ap.add_argument("--json", action="store_true", help="print the table as one JSON document")
     args = ap.parse_args(argv)
     if args.train is None or args.test is None:
@@ -280,8 +354,8 @@ def main(argv: list[str] | None = None) -> int:
         validate, train = train[-1:], train[:-1]
     log = (lambda *a, **k: print(*a, file=sys.stderr, **k)) if args.json else print
     log(f"train {[p.stem for p in train]}, validate {[p.stem for p in validate]}, test {[p.stem for p in test]}")
-    bounds = PhysicalBounds(tuple(BENCHMARK_PARAMS.J.tolist()), tuple(args.j_ratio), tuple(args.damping))
-    doc = benchmark(train, test, validate, args.max_modes, bounds, log)
+    doc = benchmark(train, test, validate, args.max_modes, args.j_from, tuple(args.j_ratio), tuple(args.damping),
+                    not args.no_attenuation, log)
     if args.json:
         print(json.dumps(doc))
         return 0

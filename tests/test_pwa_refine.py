@@ -10,7 +10,7 @@ from ident.pwa.examples import closed_loop_rate_flights
 from ident.pwa.fit import identify_pwa
 from ident.pwa.model import PWAMode, PWAModel
 from ident.pwa.rates import RATE_OUTPUTS, RATE_REGRESSORS
-from ident.pwa.refine import PhysicalBounds, mode_physics
+from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes, torque_reliability
 from ident.vehicle.sim import CF21_NOMINAL
 from quadid.pipeline import rates
 
@@ -76,3 +76,35 @@ def test_mode_physics_reads_radius_and_implied_inertia():
     assert not info["stable"] and not info["torque_sign_ok"]
     assert np.allclose(info["implied_J"], [2e-5, -1e-5, 3e-5])
     assert np.allclose(info["J_ratio"], [2.0, -1.0, 3.0])
+
+
+@pytest.mark.parametrize("noise", [0.0, 4e-4])
+def test_torque_reliability_is_the_share_of_the_torque_variance_that_is_not_measurement_noise(noise):
+    X, _, S = closed_loop_rate_flights(3000, 3, 0, J=J, torque_noise=noise)
+    reliability = torque_reliability(X[:, 3:6], X[:, :3], S)
+    residual = []
+    for s in np.unique(S):
+        rows = S == s
+        x = np.c_[X[rows, :3], np.ones(int(rows.sum()))]
+        residual.append(X[rows, 3:6] - x @ np.linalg.lstsq(x, X[rows, 3:6], rcond=None)[0])
+    truth = 1.0 - noise**2 / np.vstack(residual).var(axis=0)
+    assert np.allclose(reliability, truth, atol=0.02), (reliability, truth)
+    assert np.all(reliability > 0.99) if noise == 0.0 else np.all(reliability < 0.6)
+
+
+@pytest.mark.parametrize("horizon", [10, 50])
+def test_a_stretch_whose_gyro_repeats_one_sample_does_not_steer_the_refinement(horizon):
+    X, Y, S = closed_loop_rate_flights(2000, 2, 0, J=J)
+    # 60 rows of one repeated sample: the constant predictor has no error there at any step
+    frozen = np.tile(np.r_[0.3, -0.2, 0.1, 1e-4, -1e-4, 0.0], (60, 1))
+    Xf, Yf, Sf = np.vstack([X, frozen]), np.vstack([Y, frozen[:, :3]]), np.r_[S, np.full(60, S.max() + 1)]
+    model = identify_pwa(X, Y, n_modes=1, regressors=RATE_REGRESSORS, outputs=RATE_OUTPUTS, dt=0.01).model
+    bounds = PhysicalBounds(J)
+    plain, with_frozen = (refine_modes(model, x, y, s, bounds=bounds, horizon=horizon, observer_window=None,
+                                       max_nfev=20).model for x, y, s in ((X, Y, S), (Xf, Yf, Sf)))
+    for fit in (plain, with_frozen):
+        (info,) = mode_physics(fit, J)
+        assert info["stable"] and info["torque_sign_ok"], info
+        assert all(0.5 - 1e-9 <= r <= 2.0 + 1e-9 for r in info["J_ratio"]), info
+    gains = [np.array(mode_physics(fit, J)[0]["torque_gain"]) for fit in (plain, with_frozen)]
+    assert np.allclose(gains[1], gains[0], rtol=0.1), gains

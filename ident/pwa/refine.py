@@ -21,13 +21,17 @@ with no coupling to the other rates or torques, ``x`` the other regressors
   by construction (the closed loop's mean reversion, which a free fit puts
   in wrong-signed torque gains, goes here, within the bound);
 * ``b_o = dt / J_o`` with ``J_o`` within ``j_ratio`` of the given inertia: the
-  physical sign, and a magnitude consistent with the vehicle's J.
+  physical sign, and a magnitude consistent with the vehicle's J. With noisy
+  measured torques the gain that predicts best is that times the torques'
+  reliability (:func:`torque_reliability`); a caller that wants it gives
+  ``J / lambda`` as the inertia.
 
 :func:`refine_modes` projects the clustering estimate onto these bounds and
 then minimises the simulation error: the sum of squared errors of open-loop
 rollouts over ``horizon`` steps from windows of the training data, each step's
 error divided by the constant predictor's RMS error at that step in that
-segment, so that every horizon and every flight count as much as their ratio
+segment (at least a tenth of its RMS over all segments, :data:`WEIGHT_FLOOR`),
+so that every horizon and every flight count as much as their ratio
 to "the rates stay constant" (calm flights as much as aggressive ones; bounded
 least squares, ``scipy.optimize.least_squares``), the regions fixed, the mode
 of each predicted step decided by the regions as the model does, the
@@ -57,6 +61,10 @@ from ident.pwa.observer import (OBSERVER_WINDOW, HeldDisturbance, add_disturbanc
 
 RATES: tuple[str, ...] = ("p", "q", "r")
 TORQUES: tuple[str, ...] = ("tau_phi", "tau_theta", "tau_psi")
+#: A segment's constant-predictor mean squared error at a step, which weighs its rollouts' errors, is at least
+#: this fraction of the mean over all windows (the processed nano-drone flights repeat gyro samples: a short
+#: stretch can have none at the first step, and its weight would be unbounded).
+WEIGHT_FLOOR = 0.01
 
 
 @dataclass(frozen=True)
@@ -155,6 +163,47 @@ def mode_physics(model: PWAModel, J: ArrayLike) -> list[dict[str, Any]]:
                     "torque_gain": gain.tolist(), "implied_J": implied.tolist(), "J_ratio": (implied / J).tolist(),
                     "stable": radius < 1.0, "torque_sign_ok": bool(np.all(gain > 0))})
     return out
+
+
+def torque_reliability(torques: ArrayLike, others: ArrayLike, segment: ArrayLike) -> np.ndarray:
+    """Per axis the share of the measured torques' variance that is torque, not measurement noise.
+
+    With measured torques ``tau_m = tau + n`` (``n`` white noise, e.g. of rotor-speed measurements) a gain fitted
+    on ``tau_m`` by least squares is attenuated (errors in variables): the prediction-optimal gain is the physical
+    one times ``lambda = 1 - var(n) / var(tau_m | x)``, ``x`` the model's other regressors. ``var(n)`` is taken as
+    a sixth of the variance of the torque's second difference (white noise's share of it; a torque that varies
+    smoothly between samples adds little, so this bounds the noise from above and ``lambda`` from below) and
+    ``var(tau_m | x)`` as the variance of the residual of the least-squares fit of the torques on ``x`` and a
+    constant (second differences within segments only).
+
+    Parameters
+    ----------
+    torques
+        ``(N, 3)`` measured torques, consecutive samples within each segment.
+    others
+        ``(N, m)`` the other regressors of the rate model (rates, body velocity, ...).
+    segment
+        ``(N,)`` segment ids (contiguous stretches of samples).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(3,)`` ``lambda`` per axis, clipped to ``[0.05, 1]``.
+
+    Raises
+    ------
+    FitError
+        If there are too few samples.
+    """
+    tau = np.asarray(torques, dtype=float)
+    x = np.c_[np.asarray(others, dtype=float), np.ones(len(tau))]
+    seg = np.asarray(segment)
+    inner = (seg[2:] == seg[1:-1]) & (seg[1:-1] == seg[:-2])
+    if not inner.any() or len(tau) <= x.shape[1]:
+        raise FitError("too few samples for the torques' reliability")
+    noise = (tau[2:] - 2.0 * tau[1:-1] + tau[:-2])[inner].var(axis=0) / 6.0
+    residual = tau - x @ np.linalg.lstsq(x, tau, rcond=None)[0]
+    return np.clip(1.0 - noise / np.maximum(residual.var(axis=0), 1e-300), 0.05, 1.0)
 
 
 def _with_bounds(model: PWAModel, X: np.ndarray, Y: np.ndarray, X_val: np.ndarray | None,
@@ -264,12 +313,14 @@ def refine_modes(
     idx = starts[:, None] + np.arange(horizon)[None, :]
     target = Y[idx]
     # each step of each segment weighs as the inverse of the constant predictor's RMS error there: every horizon
-    # and every flight counts alike (calm flights as much as aggressive ones)
+    # and every flight counts alike (calm flights as much as aggressive ones); a segment's mean squared error is
+    # floored at WEIGHT_FLOOR of all windows' (a short stretch whose gyro repeats a sample has none at a step)
     const_err = np.mean((target - X[starts][:, None, lay.rates]) ** 2, axis=2)
+    floor = np.maximum(WEIGHT_FLOOR * const_err.mean(axis=0), 1e-24)
     weight = np.empty_like(const_err)
     for s_id in np.unique(seg[starts]):
         sel = seg[starts] == s_id
-        weight[sel] = 1.0 / np.sqrt(np.maximum(const_err[sel].mean(axis=0), 1e-24))
+        weight[sel] = 1.0 / np.sqrt(np.maximum(const_err[sel].mean(axis=0), floor))
     weight = weight[:, :, None]
     labels = model.mode_of(X, extrapolate=True)
     T, Xo, W = X[:, lay.torques], X[:, lay.others], X[:, lay.rates]
