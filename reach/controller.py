@@ -114,6 +114,20 @@ class Actuator:
     :func:`ident.pwa.rates.rate_frame` builds them from a lagged rotor
     map). With ``T = 0``, ``m_k = c_k``.
 
+    A delay ``0 < d <= dt`` of the rates behind the torques (the identified
+    gyro delay and the rates' block mean, :func:`ident.pwa.rates.rate_frame`)
+    makes the regressors the mean over ``[t_k - d, t_{k+1} - d)``: part of
+    it lies in the sample before, driven by the previous command ``c_{k-1}``
+    (a state ``tau_*_u`` per torque axis). With ``f = d / dt``, exactly::
+
+        m_k = w_u c_k + w_s s_k + w_p c_{k-1}
+        w_p = f - A,  w_s = A + B,  w_u = 1 - f - B,
+        A = (T/dt)(exp(d/T) - 1),  B = (T/dt)(1 - exp(-(dt - d)/T))
+
+    (the lag's response run back over ``[t_k - d, t_k)`` from ``s_k`` under
+    ``c_{k-1}``, and forward over ``[t_k, t_{k+1} - d)`` under ``c_k``; with
+    ``T = 0``: ``m_k = (1 - f) c_k + f c_{k-1}``).
+
     Gain uncertainty (e.g. the battery voltage changing the rotors' gain): the
     applied gain may be any ``G + D`` with ``|D| <= gain_radius`` elementwise,
     changing from step to step. The loop then gets one torque error ``e_a``
@@ -142,6 +156,9 @@ class Actuator:
         its radius were established, or ``None`` (no limit). The reachability
         step does not use it; a verdict that relies on it must check it
         (``quadid.pipeline.vehicle.within_command_span``).
+    delay
+        ``d`` [s] of the rates behind the torques, at most one sample of the
+        loop it closes; 0 means none.
     """
 
     gain: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -150,6 +167,7 @@ class Actuator:
     gain_radius: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
     offset_radius: np.ndarray = field(default_factory=lambda: np.zeros(3))
     command_span: float | None = None
+    delay: float = 0.0
 
     def __post_init__(self) -> None:
         G = np.array(self.gain, dtype=float)
@@ -161,6 +179,9 @@ class Actuator:
             raise SpecificationError(f"actuator offset must be 3 finite numbers, got shape {o.shape}")
         if not (np.isfinite(T) and T >= 0):
             raise SpecificationError(f"actuator time_constant must be >= 0 s, got {T}")
+        d = float(self.delay)
+        if not (np.isfinite(d) and d >= 0):
+            raise SpecificationError(f"actuator delay must be >= 0 s, got {d}")
         R = np.array(self.gain_radius, dtype=float)
         if R.shape != (3, 3) or not np.all(np.isfinite(R)) or np.any(R < 0):
             raise SpecificationError("actuator gain_radius must be a finite 3x3 matrix >= 0")
@@ -172,6 +193,7 @@ class Actuator:
         object.__setattr__(self, "gain", G)
         object.__setattr__(self, "offset", o)
         object.__setattr__(self, "time_constant", T)
+        object.__setattr__(self, "delay", d)
         object.__setattr__(self, "gain_radius", R)
         object.__setattr__(self, "offset_radius", r)
 
@@ -192,10 +214,31 @@ class Actuator:
         one_minus_a = -np.expm1(-x)
         return float(1.0 - one_minus_a), float(one_minus_a / x)
 
+    def delayed_weights(self, dt: float) -> tuple[float, float, float]:
+        """``(w_u, w_s, w_p)`` of the delayed interval mean at sample time ``dt`` (see the class docstring).
+
+        Raises
+        ------
+        SpecificationError
+            If the delay is longer than ``dt``.
+        """
+        d, T = self.delay, self.time_constant
+        if d > dt * (1.0 + 1e-12):
+            raise SpecificationError(f"actuator delay {d:g} s is longer than the loop's sample time {dt:g} s")
+        f = min(d / dt, 1.0)
+        if T == 0.0:
+            return 1.0 - f, 0.0, f
+        A = float(np.expm1(d / T)) * T / dt
+        B = float(-np.expm1(-(dt - min(d, dt)) / T)) * T / dt
+        return 1.0 - f - B, A + B, f - A
+
     def to_dict(self) -> dict[str, Any]:
-        """``{"gain", "offset", "time_constant"}``, plus ``"gain_radius"`` when the gain is uncertain."""
+        """``{"gain", "offset", "time_constant"}``, plus ``"delay"`` when there is one and ``"gain_radius"`` when the
+        gain is uncertain."""
         out: dict[str, Any] = {"gain": self.gain.tolist(), "offset": self.offset.tolist(),
                                "time_constant": self.time_constant}
+        if self.delay > 0:
+            out["delay"] = self.delay
         if np.any(self.gain_radius > 0):
             out["gain_radius"] = self.gain_radius.tolist()
         if np.any(self.offset_radius > 0):
@@ -208,7 +251,7 @@ class Actuator:
     def from_dict(cls, data: Mapping[str, Any]) -> "Actuator":
         """Inverse of :meth:`to_dict` (missing keys take the defaults)."""
         return cls(gain=data.get("gain", np.eye(3)), offset=data.get("offset", np.zeros(3)),
-                   time_constant=float(data.get("time_constant", 0.0)),
+                   time_constant=float(data.get("time_constant", 0.0)), delay=float(data.get("delay", 0.0)),
                    gain_radius=data.get("gain_radius", np.zeros((3, 3))),
                    offset_radius=data.get("offset_radius", np.zeros(3)),
                    command_span=data.get("command_span"))
@@ -268,8 +311,10 @@ class PWALoop:
     ----------
     names
         State names: the outputs, their integral states (``p_I``, ...), the
-        exogenous regressors, then (with a rotor lag) the lagged torques
-        (``tau_phi_s``, ...).
+        exogenous regressors, the torque errors of an uncertain gain
+        (``tau_phi_e``, ...), (with a rotor lag) the lagged torques
+        (``tau_phi_s``, ...), then (with a delay) the previous applied
+        commands (``tau_phi_u``, ...).
     dt
         Sample time [s].
     modes
@@ -292,6 +337,8 @@ class PWALoop:
         Number of lagged-torque states (0 without a lag).
     n_err
         Number of torque-error states ``tau_*_e`` of an uncertain gain (0 when known).
+    n_prev
+        Number of previous-command states ``tau_*_u`` (0 without a delay).
     raw_command_map, err_gain, err_offset
         With an uncertain gain or offset: the controller's command
         ``u = raw_command_map @ z`` and the rows of ``gain_radius`` and
@@ -315,6 +362,7 @@ class PWALoop:
     actuator: Actuator = field(default_factory=Actuator)
     n_lag: int = 0
     n_err: int = 0
+    n_prev: int = 0
     raw_command_map: np.ndarray | None = None
     err_gain: np.ndarray | None = None
     err_offset: np.ndarray | None = None
@@ -341,9 +389,20 @@ class PWALoop:
         return slice(start, start + self.n_lag)
 
     @property
+    def prev_slice(self) -> slice:
+        """Where the previous-command states of a delay sit in the state (empty without a delay)."""
+        start = self.lag_slice.stop
+        return slice(start, start + self.n_prev)
+
+    @property
     def lag_axes(self) -> list[int]:
         """The torque axis (0, 1, 2 for phi, theta, psi) of each lagged-torque state."""
         return [_TAU_NAMES.index(n[: -len("_s")]) for n in self.names[self.lag_slice]]
+
+    @property
+    def prev_axes(self) -> list[int]:
+        """The torque axis of each previous-command state (a delay)."""
+        return [_TAU_NAMES.index(n[: -len("_u")]) for n in self.names[self.prev_slice]]
 
     @property
     def err_axes(self) -> list[int]:
@@ -384,13 +443,15 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         (default: the model's domain box).
     actuator
         How commands become the torque regressors (default: identity, no lag);
-        with a lag the state gets one lagged torque per torque regressor.
+        with a lag the state gets one lagged torque per torque regressor, with
+        a delay one previous command per torque regressor.
 
     Raises
     ------
     SpecificationError
-        If a regressor is lagged, an output is not a body rate, or a torque
-        depends (through the actuator gain) on an axis that has no output.
+        If a regressor is lagged, an output is not a body rate, a torque
+        depends (through the actuator gain) on an axis that has no output, or
+        the actuator's delay is longer than the model's sample time.
     """
     act = actuator or Actuator()
     outputs = tuple(model.outputs)
@@ -405,13 +466,16 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
     torques = [r for r in model.regressors if r in _TAU_AXIS]
     torque_axes = sorted(_TAU_AXIS[r] for r in torques)
     lag_axes = torque_axes if act.time_constant > 0 else []
+    prev_axes = torque_axes if act.delay > 0 else []
     err_axes = [a for a in torque_axes if np.any(act.gain_radius[a] > 0) or act.offset_radius[a] > 0]
     names = (outputs + tuple(f"{o}_I" for o in outputs) + tuple(exog)
-             + tuple(f"{_TAU_NAMES[a]}_e" for a in err_axes) + tuple(f"{_TAU_NAMES[a]}_s" for a in lag_axes))
+             + tuple(f"{_TAU_NAMES[a]}_e" for a in err_axes) + tuple(f"{_TAU_NAMES[a]}_s" for a in lag_axes)
+             + tuple(f"{_TAU_NAMES[a]}_u" for a in prev_axes))
     n = len(names)
     n_ex = len(exog)
     err_row = {a: 2 * n_out + n_ex + i for i, a in enumerate(err_axes)}
     lag_row = {a: 2 * n_out + n_ex + len(err_axes) + i for i, a in enumerate(lag_axes)}
+    prev_row = {a: 2 * n_out + n_ex + len(err_axes) + len(lag_axes) + i for i, a in enumerate(prev_axes)}
     K_I = np.asarray(gains.K_I, dtype=float)
     K_f = np.asarray(gains.K_f, dtype=float)
     U = np.zeros((3, n))
@@ -429,7 +493,8 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
     for a, row in err_row.items():
         C[a, row] = 1.0
     c0 = act.offset
-    a_lag, beta = act.lag(model.dt)
+    a_lag, _ = act.lag(model.dt)
+    w_u, w_s, w_p = act.delayed_weights(model.dt)
     n_reg = len(model.regressors)
     M = np.zeros((n_reg, n))
     offset = np.zeros(n_reg)
@@ -438,13 +503,12 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
             M[i, outputs.index(reg)] = 1.0
         elif reg in _TAU_AXIS:
             axis = _TAU_AXIS[reg]
+            M[i] = w_u * C[axis]
+            offset[i] = w_u * c0[axis]
             if lag_axes:
-                M[i] = (1.0 - beta) * C[axis]
-                M[i, lag_row[axis]] += beta
-                offset[i] = (1.0 - beta) * c0[axis]
-            else:
-                M[i] = C[axis]
-                offset[i] = c0[axis]
+                M[i, lag_row[axis]] += w_s
+            if prev_axes:
+                M[i, prev_row[axis]] += w_p
         else:
             M[i, 2 * n_out + exog.index(reg)] = 1.0
     dlo, dhi = np.asarray(model.domain_lo, float), np.asarray(model.domain_hi, float)
@@ -465,6 +529,9 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
             F[row] = (1.0 - a_lag) * C[axis]
             F[row, row] += a_lag
             g[row] = (1.0 - a_lag) * c0[axis]
+        for axis, row in prev_row.items():
+            F[row] = C[axis]
+            g[row] = c0[axis]
         noise_lo = np.zeros(n)
         noise_hi = np.zeros(n)
         noise_lo[:n_out] = -mode.residual_bound
@@ -496,6 +563,7 @@ def pwa_loop(model, gains: RateGains, exog_lo: ArrayLike | None = None, exog_hi:
         actuator=act,
         n_lag=len(lag_axes),
         n_err=len(err_axes),
+        n_prev=len(prev_axes),
         raw_command_map=raw,
         err_gain=err_gain,
         err_offset=err_offset,

@@ -589,9 +589,10 @@ def verify_pwa(
     for i, e in enumerate(loop.names[loop.exog_slice]):
         default[e] = (float(loop.exog_lo[i]), float(loop.exog_hi[i]))
     X0 = initial_box(loop.names, x0, default)
-    lag = loop.lag_slice
-    if loop.n_lag:
-        axes = loop.lag_axes
+    # the lagged torques and the previous commands start at the commands of the initial set (unless x0 names them)
+    for states, axes in ((loop.lag_slice, loop.lag_axes), (loop.prev_slice, loop.prev_axes)):
+        if not axes:
+            continue
         cen = loop.command_map[axes] @ X0.center + loop.command_offset[axes]
         rad = np.abs(loop.command_map[axes]) @ X0.radius
         if loop.n_err:
@@ -599,8 +600,8 @@ def verify_pwa(
             err = np.zeros(3)
             err[loop.err_axes] = loop.error_bound(np.abs(U @ X0.center) + np.abs(U) @ X0.radius)
             rad = rad + err[axes]
-        default.update({n: (float(cen[i] - rad[i]), float(cen[i] + rad[i])) for i, n in enumerate(loop.names[lag])})
-        X0 = initial_box(loop.names, x0, default)
+        default.update({n: (float(cen[i] - rad[i]), float(cen[i] + rad[i])) for i, n in enumerate(loop.names[states])})
+    X0 = initial_box(loop.names, x0, default)
     details = {
         "model": {"type": "pwa", "modes": len(model.modes), "dt": loop.dt, "regressors": list(model.regressors),
                   "outputs": list(model.outputs), "controller": controller_name,

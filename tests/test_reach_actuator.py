@@ -74,6 +74,74 @@ def test_lag_matches_a_fine_integration_of_the_held_command():
     assert a == pytest.approx(np.exp(-1 / 3)) and beta == pytest.approx(3 * (1 - np.exp(-1 / 3)))
 
 
+def _held_path(s0: np.ndarray, c: np.ndarray, T: float, dt: float, n: int) -> np.ndarray:
+    """The lag ``s' = (c - s) / T`` with ``c`` held, on ``n + 1`` points over ``dt`` (explicit Euler, fine steps)."""
+    if T == 0.0:
+        return np.repeat(c[None], n + 1, axis=0)
+    return c + (s0 - c)[None] * ((1 - dt / n / T) ** np.arange(n + 1))[:, None]
+
+
+@pytest.mark.parametrize("T, delay", [(0.03, 0.006), (0.03, 0.01), (0.0, 0.004)])
+def test_delay_matches_a_fine_integration_of_two_held_commands(T, delay):
+    """The regressors are the lagged torque's mean over [t_k - d, t_{k+1} - d): the end of the previous sample
+    (the previous command held) and the start of this one."""
+    act = Actuator(G, OFFSET, T, delay=delay)
+    loop = pwa_loop(rate_pwa(1), GAINS, actuator=act)
+    lags = ("tau_phi_s", "tau_theta_s", "tau_psi_s") if T else ()
+    assert loop.names[7:] == (*lags, "tau_phi_u", "tau_theta_u", "tau_psi_u") and loop.n_prev == 3
+    rng = np.random.default_rng(1)
+    y, xi = rng.uniform(-1, 1, 3), rng.uniform(-0.02, 0.02, 3)
+    c_prev, s_prev = rng.uniform(-3e-4, 3e-4, 3), rng.uniform(-3e-4, 3e-4, 3)
+    c = G @ (-GAINS.K_I * xi - GAINS.K_f * y) + OFFSET
+    n = 200_000
+    before = _held_path(s_prev, c_prev, T, loop.dt, n)          # [t_{k-1}, t_k] under the previous command
+    after = _held_path(before[-1], c, T, loop.dt, n)             # [t_k, t_{k+1}] under this one
+    path = np.concatenate([before[:-1], after[:-1]])             # 2n points, spacing dt / n
+    k = int(round(delay / loop.dt * n))
+    mean = path[n - k: 2 * n - k].mean(axis=0)
+    z = np.r_[y, xi, 3.9, before[-1] if T else [], c_prev]
+    phi = loop.phi_map @ z + loop.phi_offset
+    assert phi[3:6] == pytest.approx(mean, rel=1e-4, abs=1e-12)
+    nxt = loop.modes[0].F @ z + loop.modes[0].g
+    assert nxt[-3:] == pytest.approx(c, rel=1e-12)               # the command becomes the previous one
+    if T:
+        assert nxt[7:10] == pytest.approx(after[-1], rel=1e-4, abs=1e-12)
+
+
+def test_no_delay_is_the_loop_without_one_and_a_delay_beyond_a_sample_is_refused():
+    model = rate_pwa(4)
+    old, new = pwa_loop(model, GAINS, actuator=ACT), pwa_loop(model, GAINS, actuator=Actuator(G, OFFSET, 0.03, delay=0.0))
+    assert new.names == old.names and new.n_prev == 0
+    for a, b in zip(new.modes, old.modes):
+        np.testing.assert_allclose(a.F, b.F, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(new.phi_map, old.phi_map, rtol=1e-12, atol=1e-18)
+    assert "delay" not in ACT.to_dict() and Actuator.from_dict({"delay": 0.005}).delay == 0.005
+    with pytest.raises(SpecificationError, match="longer than the loop's sample time"):
+        pwa_loop(model, GAINS, actuator=Actuator(G, OFFSET, 0.03, delay=0.011))
+    with pytest.raises(SpecificationError, match="delay must be >= 0"):
+        Actuator(delay=-1e-3)
+
+
+def test_flowpipe_with_a_delay_contains_disturbed_trajectories():
+    # (with the 30 ms lag of the other tests a delay of 3 ms or more already takes this 20 rad/s design out of the
+    # model's domain: 9 ms puts the loop's spectral radius at 0.995-1.002, against 0.961-0.963 without a delay)
+    act = Actuator(G, OFFSET, 0.01, delay=0.005)
+    v = verify_pwa(rate_pwa(4), GAINS, SET2, "bounded", period=0.5, actuator=act)
+    assert v.verdict == "proved", v.reason
+    assert v.to_dict()["actuator"]["delay"] == 0.005
+    assert set(v.to_dict()["initial_set"]) >= {"tau_phi_u", "tau_theta_u", "tau_psi_u"}
+    loop = pwa_loop(rate_pwa(4), GAINS, actuator=act)
+    rng = np.random.default_rng(8)
+    X0 = v.initial
+    Z0 = X0.lo + rng.random((3000, X0.dim)) * (X0.hi - X0.lo)
+    n = int(round(v.flowpipe.t_hi[-1] / loop.dt))
+    t = np.arange(n + 1) * loop.dt
+    for dist in ("random", "extreme"):
+        Z = simulate_pwa_loop(loop, Z0, n, rng, dist)
+        assert not np.isnan(Z).any()
+        assert v.flowpipe.contains_samples(t, Z, tol=1e-12).all()
+
+
 def test_flowpipe_with_actuator_contains_disturbed_trajectories(lagged):
     v = lagged
     assert v.verdict == "proved", v.reason

@@ -133,6 +133,11 @@ class RateData:
         PWM named) or ``"pwm"``.
     notes
         Per flight, what the data-quality check found.
+    torque_shifts
+        Per flight, how much later than the rates' instants the torques were
+        taken [s]: ``torque_delay`` plus the rates' block mean's half-width
+        (the delay a closed loop on this model must give its torques,
+        :class:`reach.controller.Actuator`).
     """
 
     frame: pd.DataFrame
@@ -140,6 +145,7 @@ class RateData:
     sources: tuple[str, ...]
     torque_sources: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
+    torque_shifts: tuple[float, ...] = ()
 
 
 def _delayed(values: np.ndarray, rows: float) -> np.ndarray:
@@ -197,7 +203,8 @@ def rate_frame(
     -------
     pandas.DataFrame
         See :class:`RateData`; ``attrs["torque_source"]`` and ``attrs["note"]``
-        say where the torques come from and what the quality check found.
+        say where the torques come from and what the quality check found,
+        ``attrs["torque_shift_s"]`` how much later the torques were taken.
 
     Raises
     ------
@@ -243,7 +250,7 @@ def rate_frame(
     source = "pwm" if path.omega is None else "rotor-speed" + (
         f" (motor {', '.join(map(str, modelled))} from its PWM through the speed model)" if modelled else "")
     note = "; ".join(f.message for f in path.quality.findings if f.kind != "not_airborne")
-    out.attrs.update(torque_source=source, note=note)
+    out.attrs.update(torque_source=source, note=note, torque_shift_s=float(torque_delay + (sub - 1) / 2 * dt / sub))
     return out
 
 
@@ -308,7 +315,8 @@ def rate_data(logs: Sequence[FlightLog], vehicle: VehicleDescription, *, dt: flo
         frame = frame.drop(columns=[c for c in BODY_VELOCITY if c in frame.columns])
     return RateData(frame=frame, dt=dt, sources=tuple(str(log.meta.source) for log in logs),
                     torque_sources=tuple(f.attrs["torque_source"] for f in frames),
-                    notes=tuple(f.attrs["note"] for f in frames))
+                    notes=tuple(f.attrs["note"] for f in frames),
+                    torque_shifts=tuple(f.attrs["torque_shift_s"] for f in frames))
 
 
 def rate_design(

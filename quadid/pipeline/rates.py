@@ -119,6 +119,7 @@ class RateDesign:
     torque_sources: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
     gyro_rate_hz: tuple[float, ...] = ()
+    torque_shifts: tuple[float, ...] = ()
 
     @property
     def vbat_range(self) -> tuple[float, float]:
@@ -133,7 +134,7 @@ class RateDesign:
                           np.concatenate([d.segment for d in parts]), np.concatenate([d.vbat for d in parts]),
                           tuple(src for d in parts for src in d.sources), parts[0].regressors,
                           tuple(s for d in parts for s in d.torque_sources), tuple(n for d in parts for n in d.notes),
-                          tuple(r for d in parts for r in d.gyro_rate_hz))
+                          tuple(r for d in parts for r in d.gyro_rate_hz), tuple(x for d in parts for x in d.torque_shifts))
 
     @property
     def one_step_target(self) -> float:
@@ -247,7 +248,8 @@ def design(logs: Sequence[FlightLog], vehicle: VehicleDescription, segment_offse
     data = rate_data(list(logs), vehicle, dt=RATE_DT, torque_source=torque_source, torque_delay=torque_delay)
     X, Y, seg = rate_design(data, (*regressors, "vbat"), RATE_OUTPUTS)
     return RateDesign(X[:, :-1], Y, seg + segment_offset, X[:, -1], data.sources, tuple(regressors),
-                      data.torque_sources, data.notes, tuple(float(g.find("gyro_x").rate_hz) for g in logs))
+                      data.torque_sources, data.notes, tuple(float(g.find("gyro_x").rate_hz) for g in logs),
+                      data.torque_shifts)
 
 
 def torque_delay(idents: Sequence[FlightIdentification]) -> tuple[float, str]:

@@ -299,11 +299,7 @@ class _Pipeline:
     def rate_model(self, ingest_step: StepResult, vehicle_step: StepResult) -> tuple[StepResult, dict]:
         params = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
         vehicle = load_vehicle(str(vehicle_step.folder / "vehicle.json"))
-        try:
-            delay, delay_from = vehicle_step.result["torque_delay_s"], vehicle_step.result["torque_delay_from"]
-        except KeyError as exc:
-            raise IdentError(f"{vehicle_step.folder / 'step.json'}: no {exc} (a vehicle step of an earlier version); "
-                             "run without --resume") from None
+        delay, delay_from = _results(vehicle_step, "torque_delay_s", "torque_delay_from")
         train_paths, val_paths = self._split()
         train_logs, val_logs = [self.logs[p] for p in train_paths], [self.logs[p] for p in val_paths]
         regressors = rates.regressors_for(train_logs + val_logs)
@@ -356,6 +352,7 @@ class _Pipeline:
                                "cost_after": fit.refined.cost_after},
                 "train_logs": train_paths, "validation_logs": val_paths, "skipped": skipped, "inputs": sources,
                 "torque_delay_s": delay, "torque_delay_from": delay_from,
+                "torque_shift_s": float(np.median(train.torque_shifts)),
                 "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
             }
 
@@ -389,13 +386,15 @@ class _Pipeline:
         return self._step("conformance", {"horizon": CONFORMANCE_HORIZON},
                           {"rates": rates_step.key}, work)
 
-    def verify(self, vehicle_step: StepResult, conf_step: StepResult) -> StepResult:
+    def verify(self, vehicle_step: StepResult, rates_step: StepResult, conf_step: StepResult) -> StepResult:
         identified = self._quadrotor(str(vehicle_step.folder / "quadrotor-identified.json"))
         refined = load_model(conf_step.folder / "pwa-refined.json")
         vbat = tuple(conf_step.result["vbat_range"])
         lag = vehicle_step.result["actuator_time_constant_s"]
-        actuator = battery_actuator(load_model(vehicle_step.folder / "rotor-refined.json"),
-                                    published_map(DEFAULT_BASE_MAP), identified, vbat, lag)
+        # the refined model's torques lag its rates' instants by the rates step's shift: the loop delays them alike
+        (shift,) = _results(rates_step, "torque_shift_s")
+        actuator = replace(battery_actuator(load_model(vehicle_step.folder / "rotor-refined.json"),
+                                            published_map(DEFAULT_BASE_MAP), identified, vbat, lag), delay=shift)
         flown = design_rate(self.nominal.J)
         redesigned = design_rate_lagged(identified.J, lag)
         firmware = logged_rate_gains(self.logs.values())
@@ -472,6 +471,15 @@ class _Pipeline:
                    "nominal": self.nominal.to_dict(), "paper": self.paper.to_dict(),
                    "nominal_path": str(Path(opts.nominal).resolve())}     # commands.txt names it
         return self._step("verify", options, {"vehicle": vehicle_step.key, "conformance": conf_step.key}, work)
+
+
+def _results(step: StepResult, *keys: str) -> tuple[Any, ...]:
+    """``step.result[key]`` for each key; a step of an earlier version without one is an error naming it."""
+    try:
+        return tuple(step.result[k] for k in keys)
+    except KeyError as exc:
+        raise IdentError(f"{step.folder / 'step.json'}: no {exc} (a {step.name} step of an earlier version); "
+                         "run without --resume") from None
 
 
 def verify_commands(nominal: str, x0: str, x0_refined: str, period: float) -> str:
@@ -557,7 +565,7 @@ def _run(pipe: _Pipeline, tick: Callable[[str], None]) -> dict[str, Any]:
     vehicle = pipe.vehicle(base, ingest)
     rates_step, data = pipe.rate_model(ingest, vehicle)
     conf = pipe.conformance(rates_step, data)
-    verify = pipe.verify(vehicle, conf)
+    verify = pipe.verify(vehicle, rates_step, conf)
     tick("report")
     doc = {
         "run": {"id": opts.out.name, "out": str(opts.out), "started_utc": started,
