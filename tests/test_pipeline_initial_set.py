@@ -39,3 +39,19 @@ def test_a_set_outside_the_domain_is_scaled_toward_hover_into_it():
         assert (a, b) == pytest.approx(tuple(chosen.scale * v for v in given[name]), rel=1e-6)  # ... the paper's shape
     assert scaled["r"][1] <= (1 - SPARE) * 0.3 + 1e-12
     assert "derived from the identified model's domain" in chosen.source and "0.267" in chosen.source
+
+
+def test_the_commanded_torques_are_brought_inside_too():
+    """The loops start with their torques at the initial command: a yaw command below every logged yaw torque
+    (as on jana) scales the set until it is inside, with the spare."""
+    model = _model([(-2, 2), (-2, 2), (-2, 2)])
+    j = model.regressors.index("tau_psi")
+    lo, hi = model.domain_lo[j], model.domain_hi[j]
+    K = np.diag([-2.5e-4, -2.5e-4, -5.5e-4])             # tau = -K_f y, the paper's gains' size
+    offset = np.array([0.0, 0.0, 0.2 * lo])
+    chosen = initial_set_for(model, PAPER, commands=[(K, offset)])
+    scaled = parse_intervals(chosen.x0)
+    yaw = [offset[2] + K[2, 2] * v for v in scaled["r"]]
+    assert min(yaw) == pytest.approx(offset[2] + (1 - SPARE) * (lo - offset[2]), rel=1e-9)   # the binding edge
+    assert lo < min(yaw) <= max(yaw) < hi and 0 < chosen.scale < 1
+    assert initial_set_for(model, PAPER, commands=[(0 * K, offset)]).x0 == PAPER  # no command: the paper's set

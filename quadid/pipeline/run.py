@@ -404,7 +404,9 @@ class _Pipeline:
         motors = motor_model_from_maps(load_model(vehicle_step.folder / "rotor-refined.json"),
                                        published_map(DEFAULT_BASE_MAP), vbat, lag)
         opts = self.opts
-        x0_pwa = initial_set_for(refined, opts.x0)
+        # both refined loops start from one set, inside the domain in their rates and in the torques they command
+        x0_pwa = initial_set_for(refined, opts.x0, commands=[(actuator.gain @ np.diag(-np.asarray(g.K_f)), actuator.offset)
+                                                              for g in (flown, redesigned)])
         loops: list[tuple[str, str, Callable[[str], Any], tuple[float, float] | None, str]] = [
             (f"paper model ({self.paper.name})", "paper gains (pole placement on its J)",
              lambda mon: verify_nominal(self.paper, "mc1", opts.x0, mon, opts.period), None, opts.x0),
