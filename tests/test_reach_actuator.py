@@ -74,6 +74,21 @@ def test_lag_matches_a_fine_integration_of_the_held_command():
     assert a == pytest.approx(np.exp(-1 / 3)) and beta == pytest.approx(3 * (1 - np.exp(-1 / 3)))
 
 
+def _assert_contains_simulations(v, act: Actuator, count: int, seed: int) -> None:
+    """Every trajectory of the sampled loop from ``count`` points of ``v``'s initial set, under random and extreme
+    disturbances, lies in ``v``'s flowpipe."""
+    loop = pwa_loop(rate_pwa(4), GAINS, actuator=act)
+    rng = np.random.default_rng(seed)
+    X0 = v.initial
+    Z0 = X0.lo + rng.random((count, X0.dim)) * (X0.hi - X0.lo)
+    n = int(round(v.flowpipe.t_hi[-1] / loop.dt))
+    t = np.arange(n + 1) * loop.dt
+    for dist in ("random", "extreme"):
+        Z = simulate_pwa_loop(loop, Z0, n, rng, dist)
+        assert not np.isnan(Z).any()
+        assert v.flowpipe.contains_samples(t, Z, tol=1e-12).all()
+
+
 def _held_path(s0: np.ndarray, c: np.ndarray, T: float, dt: float, n: int) -> np.ndarray:
     """The lag ``s' = (c - s) / T`` with ``c`` held, on ``n + 1`` points over ``dt`` (explicit Euler, fine steps)."""
     if T == 0.0:
@@ -130,16 +145,7 @@ def test_flowpipe_with_a_delay_contains_disturbed_trajectories():
     assert v.verdict == "proved", v.reason
     assert v.to_dict()["actuator"]["delay"] == 0.005
     assert set(v.to_dict()["initial_set"]) >= {"tau_phi_u", "tau_theta_u", "tau_psi_u"}
-    loop = pwa_loop(rate_pwa(4), GAINS, actuator=act)
-    rng = np.random.default_rng(8)
-    X0 = v.initial
-    Z0 = X0.lo + rng.random((3000, X0.dim)) * (X0.hi - X0.lo)
-    n = int(round(v.flowpipe.t_hi[-1] / loop.dt))
-    t = np.arange(n + 1) * loop.dt
-    for dist in ("random", "extreme"):
-        Z = simulate_pwa_loop(loop, Z0, n, rng, dist)
-        assert not np.isnan(Z).any()
-        assert v.flowpipe.contains_samples(t, Z, tol=1e-12).all()
+    _assert_contains_simulations(v, act, 3000, 8)
 
 
 def test_flowpipe_with_actuator_contains_disturbed_trajectories(lagged):
@@ -150,16 +156,7 @@ def test_flowpipe_with_actuator_contains_disturbed_trajectories(lagged):
     assert d["actuator"]["offset"] == OFFSET.tolist()
     assert d["exogenous_bounds"] == {"vbat": [3.5, 4.2]}
     assert set(d["initial_set"]) >= {"tau_phi_s", "tau_theta_s", "tau_psi_s"}
-    loop = pwa_loop(rate_pwa(4), GAINS, actuator=ACT)
-    X0 = v.initial
-    rng = np.random.default_rng(7)
-    Z0 = X0.lo + rng.random((4000, X0.dim)) * (X0.hi - X0.lo)
-    n = int(round(v.flowpipe.t_hi[-1] / loop.dt))
-    t = np.arange(n + 1) * loop.dt
-    for dist in ("random", "extreme"):
-        Z = simulate_pwa_loop(loop, Z0, n, rng, dist)
-        assert not np.isnan(Z).any()
-        assert v.flowpipe.contains_samples(t, Z, tol=1e-12).all()
+    _assert_contains_simulations(v, ACT, 4000, 7)
 
 
 def test_initial_lagged_torque_defaults_to_the_initial_command_and_can_be_given(lagged):
