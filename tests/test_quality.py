@@ -54,9 +54,10 @@ def test_every_fault_is_found_with_its_time_range_and_left_out():
     assert by_kind["time_gap"].spans[0] == pytest.approx((8.0, 8.03), abs=0.005)
     assert q.ground_height == pytest.approx(0.03)
     t = np.arange(len(frame)) / RATE
-    # left out: the ground, the ground effect, the saturation and 0.2 s after it, the gap
-    for lo, hi in ((0.0, 1.0), (4.0, 5.0), (6.0, 7.2), (8.0, 8.03)):
+    # left out: the ground, the ground effect, the gap; the saturated motor's speed is measured: kept
+    for lo, hi in ((0.0, 1.0), (4.0, 5.0), (8.0, 8.03)):
         assert not q.usable[(t > lo + 0.005) & (t < hi - 0.005)].any(), (lo, hi)
+    assert q.usable[(t > 5.03) & (t < 7.9)].all() and by_kind["saturated"].action.startswith("rows kept")
     # the broken rotor-speed channel is not used at all, so its dropouts do not cost rows
     assert q.usable[(t > 2.0) & (t < 3.9)].all()
     assert q.to_dict()["bad_channels"] == ["omega_1", "vbat"]
@@ -87,6 +88,10 @@ def test_the_broken_channels_of_the_later_jana_flights_are_found(shared_data, na
     assert dropout.channel == "omega_1" and low < dropout.fraction < high
     assert stuck.channel == "vbat" and "3.7" in stuck.message and stuck.fraction > 0.99
     assert q.bad_channels == {"omega_1", "vbat"}
+    # motor 3 is pinned at the firmware's cap, every motor's highest command on these flights
+    capped = next(f for f in q.findings if f.kind == "saturated")
+    assert capped.channel == "pwm_3" and "53737" in capped.message and 0.02 < capped.fraction < 0.11
+    assert capped.action.startswith("rows kept")                  # motor 3's rotor speed is measured
 
 
 def test_the_earlier_jana_flight_and_nanobench_b6(shared_data):
@@ -98,6 +103,31 @@ def test_the_earlier_jana_flight_and_nanobench_b6(shared_data):
     assert kinds[("saturated", "pwm_4")].fraction > 0.9
     assert ("ground_effect", "pos_d") in kinds and ("low_battery", "vbat") in kinds
     assert q.usable.mean() < 0.01
+
+
+def test_a_command_pinned_below_full_scale_is_a_saturation_and_a_free_peak_is_not():
+    clean = _clean_frame()
+    t = np.arange(len(clean)) / RATE
+    pwm_2 = clean["pwm_2"].to_numpy().copy()
+    peak = float(clean[[f"pwm_{i}" for i in range(1, 5)]].to_numpy().max())
+    assert np.mean(pwm_2 == peak) < 0.01
+    q = check_quality(clean, rate_hz=RATE, rotor_diameter=CF2_ROTOR_DIAMETER)
+    assert q.findings == ()
+    pinned = (t >= 3.0) & (t < 3.2)                      # 2.2 % of the airborne rows at a cap of 50000 counts
+    pwm_2[pinned] = 50000.0
+    clean["pwm_2"] = np.minimum(pwm_2, 50000.0)
+    for i in (1, 3, 4):
+        clean[f"pwm_{i}"] = np.minimum(clean[f"pwm_{i}"], 50000.0)
+    q = check_quality(clean, rate_hz=RATE, rotor_diameter=CF2_ROTOR_DIAMETER)
+    sat = {f.channel: f for f in q.findings if f.kind == "saturated"}
+    assert "pwm_2" in sat and "cap of 50000" in sat["pwm_2"].message
+    assert sat["pwm_2"].spans[0] == pytest.approx((3.0, 3.2), abs=0.01)
+    assert q.usable.all()                                          # its rotor speed is measured
+    # without rotor speeds the thrust comes from the command: the capped rows (and 0.2 s around) are left out
+    q = check_quality(clean.drop(columns=[f"omega_{i}" for i in range(1, 5)]), rate_hz=RATE,
+                      rotor_diameter=CF2_ROTOR_DIAMETER)
+    assert [f.channel for f in q.findings if f.kind == "saturated"] == ["pwm_2"]
+    assert not q.usable[(t > 3.005) & (t < 3.39)].any() and q.usable[t < 2.75].all() and q.usable[t > 3.45].all()
 
 
 def test_a_rotor_speed_spike_costs_its_rows_and_many_spikes_the_channel():

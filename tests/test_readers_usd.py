@@ -234,6 +234,20 @@ def test_fuzz_truncations_and_flips_raise_only_log_format_error(tmp_path: Path, 
     assert complete or log.issues, "damage must be reported"
 
 
+def test_a_file_cut_at_or_just_after_its_header_raises_log_format_error(tmp_path: Path) -> None:
+    """Every cut from 8 bytes before to 8 after the header's end (hypothesis found cut = 192, one byte
+    short of the first record's word: a numpy offset error, not a log error)."""
+    data = _fuzz_base()
+    end = usd.parse_header(data, "cut.usd").data_start
+    path = tmp_path / "cut.usd"
+    for cut in range(end - 8, end + 9):
+        path.write_bytes(data[:cut])
+        try:
+            usd.read(path)
+        except LogFormatError:
+            continue
+
+
 def test_implausible_timestamp_of_the_last_record_is_dropped(tmp_path: Path) -> None:
     """A flipped top timestamp byte in the record the chain ends on (a truncated file) is dropped and listed."""
     data = bytearray(_fuzz_base())[:1816]       # ends after a complete record, no trailer

@@ -5,9 +5,11 @@ Real logs carry faults that spoil an identification if used as if good
 that reads zero a fifth to three quarters of the time while its motor runs
 (``rpm.m1`` of jana24, jana27, jana30), a battery voltage stuck at one value
 for the whole flight (their ``pm.vbatMV`` at 3700), a motor saturated at full
-PWM (NanoBench B6, motor 4), flight within two rotor diameters of the ground
-(ground effect, B6 at 0.10-0.15 m), and gaps in the time stamps (7 to 25 missing
-500 Hz samples in most uSD logs). :func:`check_quality` finds each of them on
+PWM (NanoBench B6, motor 4) or pinned at a cap below it (motor 3 of jana24,
+jana27, jana30 at 53737 counts on 10, 3 and 5 % of the airborne rows), flight
+within two rotor diameters of the ground (ground effect, B6 at 0.10-0.15 m),
+and gaps in the time stamps (7 to 25 missing 500 Hz samples in most uSD
+logs). :func:`check_quality` finds each of them on
 an aligned frame (:meth:`ident.logs.flightlog.FlightLog.to_frame`) and the raw
 time stamps of the streams it was built from, and returns
 
@@ -16,8 +18,9 @@ time stamps of the streams it was built from, and returns
 * the rows usable for fits: airborne (every PWM above
   :data:`MIN_PWM_FRACTION` of full scale, a dip of one motor below it for at
   most :data:`MAX_DIP_S` excepted, and, when the ground is known, the vehicle
-  above it), out of ground effect, no motor saturated, no time gap,
-  no rotor-speed dropout or spike;
+  above it), out of ground effect, no motor saturated whose thrust comes
+  from its command (a motor with a usable rotor-speed channel is measured,
+  saturated or not), no time gap, no rotor-speed dropout or spike;
 * the channels not to be used at all (a stuck channel; a rotor-speed channel
   with dropouts, or spikes, on more than :data:`DROPOUT_BROKEN_FRACTION` of the airborne
   rows, whose other readings are then not trusted either: on jana24 its
@@ -65,6 +68,11 @@ SPIKE_FACTOR = 3.0
 MARGIN_S = 0.02
 #: Rows this close to a saturation are left out (the motor's lag remembers it) [s].
 SATURATION_MARGIN_S = 0.2
+#: The highest PWM of a flight is a cap (the firmware limits the command there: every motor of jana24, jana27
+#: and jana30 peaks at 53737 counts, motor 3 on 3-10 % of the airborne rows) when the motors sit exactly at
+#: it on at least this fraction of the airborne rows; a free command reaches its peak on a few rows only
+#: (at most 0.21 % on the other real and sample logs).
+CAP_MIN_FRACTION = 0.01
 #: A time step longer than this many median steps (and than :data:`MIN_GAP_S`) is a gap.
 GAP_FACTOR = 4.0
 MIN_GAP_S = 0.005
@@ -251,6 +259,29 @@ def _gap_rows(frame: pd.DataFrame, times_ns: Iterable[np.ndarray]) -> tuple[np.n
     return inside, notes
 
 
+def command_cap(pwm: np.ndarray) -> float:
+    """The PWM from which a motor counts as saturated.
+
+    Parameters
+    ----------
+    pwm
+        The airborne rows' motor commands, ``(N, 4)`` [counts].
+
+    Returns
+    -------
+    float
+        Full scale (``PWM_MAX - 1``) unless the flight's highest command is a
+        cap: the motors sit exactly at it on at least :data:`CAP_MIN_FRACTION`
+        of the rows; then that command.
+    """
+    pwm = np.asarray(pwm, dtype=float)
+    if pwm.size == 0:
+        return float(PWM_MAX - 1)
+    peak = float(pwm.max())
+    pinned = np.mean(np.any(pwm == peak, axis=1))
+    return min(float(PWM_MAX - 1), peak) if pinned >= CAP_MIN_FRACTION else float(PWM_MAX - 1)
+
+
 def check_quality(
     frame: pd.DataFrame,
     *,
@@ -336,14 +367,22 @@ def check_quality(
                                     f"channel not used: motor {i + 1} through its PWM and the identified motor lag"
                                     if broken else "rows left out"))
 
+    pwm = np.column_stack([frame[f"pwm_{i}"].to_numpy(dtype=float) for i in range(1, 5)])
+    limit = command_cap(pwm[airborne])
+    where = "full PWM" if limit >= PWM_MAX - 1 else f"a cap of {limit:.0f} counts (the flight's highest command)"
     for i in range(1, 5):
-        sat = airborne & (frame[f"pwm_{i}"].to_numpy(dtype=float) >= PWM_MAX - 1)
-        if sat.any():
+        sat = airborne & (pwm[:, i - 1] >= limit)
+        if not sat.any():
+            continue
+        measured = f"omega_{i}" in frame.columns and f"omega_{i}" not in bad
+        if measured:
+            action = f"rows kept: motor {i}'s thrust comes from its measured rotor speed, not from its command"
+        else:
             leave_out |= dilate(sat, int(round(SATURATION_MARGIN_S * rate_hz)))
-            findings.append(Finding("saturated", f"pwm_{i}", spans(sat, rate_hz), float(sat.sum() / n_air),
-                                    f"motor {i} saturated at full PWM on {sat.sum() / n_air:.1%} of the airborne "
-                                    f"rows: {_fmt_spans(spans(sat, rate_hz))}",
-                                    f"rows left out (and {SATURATION_MARGIN_S} s after, the motor's lag)"))
+            action = f"rows left out (and {SATURATION_MARGIN_S} s after, the motor's lag)"
+        findings.append(Finding("saturated", f"pwm_{i}", spans(sat, rate_hz), float(sat.sum() / n_air),
+                                f"motor {i} saturated at {where} on {sat.sum() / n_air:.1%} of the airborne "
+                                f"rows: {_fmt_spans(spans(sat, rate_hz))}", action))
 
     if rotor_diameter is not None and "pos_d" in frame.columns:
         floor = 0.0 if ground is None else ground

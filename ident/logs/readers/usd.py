@@ -356,7 +356,8 @@ def _id_hits(data: bytes, ids: np.ndarray, start: int, index_type: type,
     (``time_check = (k, limit)``, see :func:`_plausible_time`), sorted, and the
     index into ``ids`` of the id found there.
     """
-    words = np.frombuffer(data, dtype="<u2", count=(len(data) - start) // 2, offset=start)
+    # a file cut right after its header (the parity may put ``start`` one byte past its end) has no records
+    words = np.frombuffer(data, dtype="<u2", count=max(len(data) - start, 0) // 2, offset=min(start, len(data)))
     mask = np.empty(min(_SEARCH_WORDS, words.shape[0]), dtype=bool)
     scratch = np.empty_like(mask)
     kind_of, is_id = _id_tables(ids)
