@@ -157,7 +157,9 @@ def pwa_automaton(loop: PWALoop) -> HybridAutomaton:
     region picks the mode); they are not listed. ``notes`` keep the model's
     domain (``phi_map z + phi_offset`` within ``domain_lo .. domain_hi``) and
     the number of torque-error states of an uncertain actuator gain, whose
-    bound depends on the set (not an affine map).
+    bound depends on the set (not an affine map), and for a held loop
+    (:mod:`reach.held`) the exogenous steps and their shared generators,
+    which the modes' disturbance boxes do not hold.
     """
     n = len(loop.names)
     modes = []
@@ -166,7 +168,9 @@ def pwa_automaton(loop: PWALoop) -> HybridAutomaton:
                           w_lo=m.noise_lo, w_hi=m.noise_hi))
     notes = {"phi_map": loop.phi_map.tolist(), "phi_offset": loop.phi_offset.tolist(),
              "domain_lo": loop.domain_lo.tolist(), "domain_hi": loop.domain_hi.tolist(),
-             "regressors": list(loop.regressors), "gain_error_states": loop.n_err}
+             "regressors": list(loop.regressors), "gain_error_states": loop.n_err,
+             "held_exogenous": None if loop.exog_step is None else {
+                 "step": loop.exog_step.tolist(), "noise_generators": loop.noise_generators.tolist()}}
     return HybridAutomaton("pwa_loop", tuple(loop.names), (), tuple(modes), time="discrete", dt=loop.dt, notes=notes)
 
 

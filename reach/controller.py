@@ -341,9 +341,19 @@ class PWALoop:
         Number of previous-command states ``tau_*_u`` (0 without a delay).
     raw_command_map, err_gain, err_offset
         With an uncertain gain or offset: the controller's command
-        ``u = raw_command_map @ z`` and the rows of ``gain_radius`` and
+        ``u = raw_command_map @ z (+ raw_command_offset)`` and the rows of ``gain_radius`` and
         ``offset_radius`` of the error states, so that
         ``|e| <= err_gain @ max |u| + err_offset`` (:meth:`error_bound`); else ``None``.
+    raw_command_offset
+        The offset of ``u`` in the coordinates of a held loop (``None``: zero).
+    noise_generators
+        ``(n, m)`` generators of an additive term shared by every mode (the
+        steps of held exogenous regressors, :mod:`reach.held`); ``None``: none.
+    exog_step
+        ``None``: the exogenous regressors are free, new within their bounds at
+        every sample; else their largest change per sample (:func:`reach.held.held_loop`).
+    equilibrium
+        For a held loop ``(P, p)``: a state ``z`` of the original loop is ``P z' + p``.
     """
 
     names: tuple[str, ...]
@@ -366,6 +376,10 @@ class PWALoop:
     raw_command_map: np.ndarray | None = None
     err_gain: np.ndarray | None = None
     err_offset: np.ndarray | None = None
+    raw_command_offset: np.ndarray | None = None
+    noise_generators: np.ndarray | None = None
+    exog_step: np.ndarray | None = None
+    equilibrium: tuple[np.ndarray, np.ndarray] | None = None
 
     def error_bound(self, umax: np.ndarray) -> np.ndarray:
         """Bound of the torque-error states given the bound ``umax`` (3,) of ``|u|`` over a set."""
@@ -413,7 +427,14 @@ class PWALoop:
         """One step for states ``Z`` (rows), residuals ``W`` (rows, per output) and exogenous ``V``.
 
         ``mode_of(phi) -> indices`` picks each row's mode (e.g. ``PWAModel.mode_of``).
+
+        Raises
+        ------
+        SpecificationError
+            For a held loop (:mod:`reach.held`), whose exogenous states are not inputs.
         """
+        if self.exog_step is not None:
+            raise SpecificationError("a held loop's exogenous regressors are states, not inputs of a step")
         phi = Z @ self.phi_map.T + self.phi_offset
         idx = mode_of(phi)
         out = np.empty_like(Z)

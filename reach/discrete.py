@@ -10,7 +10,8 @@ split: for each region it meets (an LP on the constrained zonotope
 feasible coefficients (``2 m`` LPs); the pieces' images are aggregated into one zonotope, the mean map applied exactly and the
 modes' differences boxed (:func:`successor`). A set whose regressors leave
 the model's domain box is an error (:class:`reach.errors.ModelDomainError`),
-never cut. With an uncertain actuator gain the torque-error states are reset,
+never cut. Held exogenous regressors (:mod:`reach.held`) add their steps as shared generators and are
+cut back to their bounds, which every state keeps to. With an uncertain actuator gain the torque-error states are reset,
 before and after each step, to the box the current set's commands allow
 (:func:`gain_error_box`).
 """
@@ -22,6 +23,7 @@ import numpy as np
 from .algorithms import ZonotopePWA
 from .controller import PWALoop
 from .errors import ModelDomainError
+from .held import within_exogenous_bounds
 from .lp import PolyhedronLP
 from .sets import Box, Zonotope, interval_hull, reduce_order
 
@@ -78,7 +80,8 @@ def gain_error_box(loop: PWALoop, X: Zonotope) -> Zonotope:
     if not loop.n_err:
         return X
     U = loop.raw_command_map
-    umax = np.abs(U @ X.center) + np.abs(U @ X.generators).sum(axis=1)
+    u0 = 0.0 if loop.raw_command_offset is None else loop.raw_command_offset
+    umax = np.abs(U @ X.center + u0) + np.abs(U @ X.generators).sum(axis=1)
     e = loop.error_bound(umax)
     rows = np.arange(loop.err_slice.start, loop.err_slice.stop)
     c = X.center.copy()
@@ -139,8 +142,9 @@ def successor_modes(loop: PWALoop, X: Zonotope, k: int, refine: bool = False) ->
             los.append(cen - rad + m.noise_lo)
             his.append(cen + rad + m.noise_hi)
         lo, hi = np.min(los, axis=0), np.max(his, axis=0)
-    out = Zonotope(F @ c + g + (lo + hi) / 2, np.hstack([F @ G, np.diag((hi - lo) / 2)]))
-    return gain_error_box(loop, out), tuple(met)
+    shared = [] if loop.noise_generators is None else [loop.noise_generators]
+    out = Zonotope(F @ c + g + (lo + hi) / 2, np.hstack([F @ G, np.diag((hi - lo) / 2), *shared]))
+    return gain_error_box(loop, within_exogenous_bounds(loop, out)), tuple(met)
 
 
 def compact(Z: Zonotope, alg: ZonotopePWA) -> Zonotope:

@@ -38,6 +38,7 @@ from .algorithms import TaylorZonotope, ZonotopePWA, ZonotopeSampled
 from .automaton import check_initial_set, mccormick_automaton, pwa_automaton
 from .continuous import AffineInclusion, GridCachedBounds, flowpipe
 from .controller import Actuator, PWALoop, RateLoop, pwa_loop, rate_loop
+from .held import held_loop, to_original
 from .discrete import reach_steps
 from .firmware_loop import firmware_loop, reach_ticks
 from .errors import RelaxationBoxError, SpecificationError
@@ -488,6 +489,8 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
 
     ``disturbance``: ``"zero"``, ``"random"`` (uniform in each mode's residual
     box and the exogenous box, new each step) or ``"extreme"`` (random corners).
+    A held loop's exogenous regressors move by a step of the same kind and stay
+    within their bounds (:mod:`reach.held`; the states are in its coordinates).
     States whose regressors leave the domain become NaN. With an uncertain
     actuator gain the nominal gain is simulated (torque errors zero).
     """
@@ -509,11 +512,19 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
         else:
             u = rng.random(lo.shape)
         noise = lo + u * (hi - lo)
+        if loop.noise_generators is not None:
+            N = loop.noise_generators
+            xi = {"zero": np.zeros, "extreme": lambda s: 2.0 * rng.integers(0, 2, s) - 1.0,
+                  "random": lambda s: 2.0 * rng.random(s) - 1.0}[disturbance]((Z.shape[0], N.shape[1]))
+            noise = noise + xi @ N.T
         nxt = np.empty_like(Z)
         for i, m in enumerate(loop.modes):
             sel = idx == i
             nxt[sel] = Z[sel] @ m.F.T + m.g
         nxt += noise
+        if loop.exog_step is not None:
+            ex = loop.exog_slice
+            nxt[:, ex] = np.clip(nxt[:, ex], loop.exog_lo, loop.exog_hi)
         nxt[~ok] = np.nan
         Z = nxt
         out.append(Z.copy())
@@ -532,6 +543,7 @@ def verify_pwa(
     algorithm: ZonotopePWA | None = None,
     controller_name: str = "",
     actuator: Actuator | None = None,
+    exog_step: Mapping[str, float] | None = None,
 ) -> Verdict:
     """Verify the sampled closed loop of an identified PWA model (see :func:`reach.controller.pwa_loop`).
 
@@ -556,6 +568,14 @@ def verify_pwa(
         (the actuator settled at the initial command, with any gain in the
         actuator's uncertainty); give them in ``x0`` (``"tau_phi_s=a:b"``) to
         change it.
+    exog_step
+        Hold the exogenous regressors (:func:`reach.held.held_loop`): each
+        moves by at most this much per sample (a regressor not named: by its
+        bounds' width, i.e. freely) and stays within its bounds. The loop's
+        integrators, lagged torques and previous commands are then deviations
+        from the equilibrium of the held regressors; their initial set defaults
+        to it (the integrators at 0, the lagged torques and previous commands
+        at the deviation of the initial command from the equilibrium's).
 
     Raises
     ------
@@ -580,6 +600,13 @@ def verify_pwa(
         elo = [exog.get(r, (dlo[r], dhi[r]))[0] for r in names_ex]
         ehi = [exog.get(r, (dlo[r], dhi[r]))[1] for r in names_ex]
     loop = pwa_loop(model, gains, elo, ehi, actuator)
+    names_held = list(loop.names[loop.exog_slice])
+    if exog_step is not None:
+        unknown = set(exog_step) - set(names_held)
+        if unknown:
+            raise SpecificationError(f"exogenous steps for unknown regressor(s) {sorted(unknown)}")
+        width = loop.exog_hi - loop.exog_lo
+        loop = held_loop(loop, [float(exog_step.get(r, width[i])) for i, r in enumerate(names_held)])
     mon = _monitor(monitor, period)
     default = {}
     for i, o in enumerate(loop.names[: loop.n_out]):
@@ -590,15 +617,22 @@ def verify_pwa(
         default[e] = (float(loop.exog_lo[i]), float(loop.exog_hi[i]))
     X0 = initial_box(loop.names, x0, default)
     # the lagged torques and the previous commands start at the commands of the initial set (unless x0 names them)
+    # (held: their deviations from the equilibrium's command, the command's dependence on the deviations alone)
     for states, axes in ((loop.lag_slice, loop.lag_axes), (loop.prev_slice, loop.prev_axes)):
         if not axes:
             continue
-        cen = loop.command_map[axes] @ X0.center + loop.command_offset[axes]
-        rad = np.abs(loop.command_map[axes]) @ X0.radius
+        C = loop.command_map[axes].copy()
+        if loop.exog_step is None:
+            cen = C @ X0.center + loop.command_offset[axes]
+        else:
+            C[:, loop.exog_slice] = 0.0
+            cen = C @ X0.center
+        rad = np.abs(C) @ X0.radius
         if loop.n_err:
             U = loop.raw_command_map
+            u0 = 0.0 if loop.raw_command_offset is None else loop.raw_command_offset
             err = np.zeros(3)
-            err[loop.err_axes] = loop.error_bound(np.abs(U @ X0.center) + np.abs(U) @ X0.radius)
+            err[loop.err_axes] = loop.error_bound(np.abs(U @ X0.center + u0) + np.abs(U) @ X0.radius)
             rad = rad + err[axes]
         default.update({n: (float(cen[i] - rad[i]), float(cen[i] + rad[i])) for i, n in enumerate(loop.names[states])})
     X0 = initial_box(loop.names, x0, default)
@@ -609,6 +643,11 @@ def verify_pwa(
         "controller": {**paper_controller(gains), "designed_on": controller_name},
         "actuator": loop.actuator.to_dict(),
     }
+    if loop.exog_step is not None:
+        details["exogenous_held"] = {
+            "step": dict(zip(names_held, loop.exog_step.tolist())),
+            "coordinates": "the integrators, lagged torques and previous commands are deviations from their "
+                           "equilibrium for the held exogenous regressors (reach.held); rates and exogenous as they are"}
     return verify_pwa_loop(loop, X0, mon, horizon, alg, details, t_start)
 
 
@@ -653,8 +692,8 @@ def verify_pwa_loop(loop: PWALoop, X0: Box, monitor, horizon: float | None = Non
             bad = mon.point_violation(loop.names, ts, np.nan_to_num(xs, nan=0.0)) & ~np.isnan(xs).any(-1)
             if bad.any():
                 k, i = np.argwhere(bad)[0]
-                return {"t": float(ts[k]), "state": dict(zip(loop.names, xs[k, i].tolist())),
-                        "initial_state": dict(zip(loop.names, pts[i].tolist())),
+                return {"t": float(ts[k]), "state": dict(zip(loop.names, to_original(loop, xs[k, i]).tolist())),
+                        "initial_state": dict(zip(loop.names, to_original(loop, pts[i]).tolist())),
                         "model": f"pwa, {dist} disturbance"}
         return None
 

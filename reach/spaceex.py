@@ -163,6 +163,9 @@ def _discrete(automaton: HybridAutomaton) -> tuple[str, list[str], dict[str, flo
     if notes.get("gain_error_states"):
         raise SpecificationError("a PWA loop with an uncertain actuator gain has no SpaceEx form (its error bound "
                                  "depends on the reach set); export it with a known gain")
+    if notes.get("held_exogenous"):
+        raise SpecificationError("a PWA loop with held exogenous regressors has no SpaceEx form here (their steps "
+                                 "are shared generators and their bounds cut the sets); export the free loop")
     xs = automaton.variables
     noisy = [i for i in range(len(xs)) if any(m.w_hi[i] > m.w_lo[i] for m in automaton.modes)]
     ws = [f"w_{xs[i]}" for i in noisy]

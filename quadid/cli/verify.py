@@ -65,6 +65,7 @@ _APPLIES = {
     "step": {"quadrotor/paper", "spaceex"},
     "controller": {"pwa"},
     "exog": {"pwa"},
+    "exog_step": {"pwa"},
     "actuator": {"pwa"},
     "lag_aware": {"pwa"},
     "rate_controller": {"quadrotor/paper", "quadrotor/firmware-pid"},
@@ -99,6 +100,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cfg", default=None, metavar="FILE.cfg", help="SpaceEx configuration of an .xml model")
     p.add_argument("--controller", default=None, help=f"quadrotor model whose J the gains are designed on (pwa; default {DEFAULT_CONTROLLER})")
     p.add_argument("--exog", default=None, help="bounds of exogenous regressors of a pwa model, e.g. vbat=3.6:4.1")
+    p.add_argument("--exog-step", default=None, metavar="NAME=STEP,...",
+                   help="hold the exogenous regressors of a pwa model, each moving by at most STEP per sample "
+                        "(those not named: freely), e.g. d_q=0.015,u=0.045")
     p.add_argument("--actuator", default=None, metavar="FILE.json",
                    help="pwa: the actuator between command and torque (gain, offset, their radii, lag), as "
                         "`quadid run` writes it to verify/actuator.json (default: ideal)")
@@ -190,14 +194,33 @@ def _verify_pwa(args: argparse.Namespace, model):
     if not hasattr(ctrl, "J"):
         raise SpecificationError(f"--controller {ctrl_path}: not a quadrotor model")
     exog = parse_intervals(args.exog, "--exog") if args.exog else None
+    exog_step = _exog_steps(args.exog_step) if args.exog_step else None
     _check_steps(args, model.dt)
     actuator = _actuator(args.actuator)
     if args.lag_aware and (actuator is None or actuator.time_constant == 0):
         raise SpecificationError("--lag-aware needs an --actuator with a time constant")
     gains = design_rate_lagged(ctrl.J, actuator.time_constant) if args.lag_aware else design_rate(ctrl.J)
     verdict = verify_pwa(model, gains, args.x0, args.monitor or "bounded", 1.0 if args.period is None else args.period,
-                         args.horizon, exog=exog, actuator=actuator, controller_name=str(ctrl_path))
+                         args.horizon, exog=exog, actuator=actuator, controller_name=str(ctrl_path),
+                         exog_step=exog_step)
     return within_command_span(verdict, gains, ctrl)
+
+
+def _exog_steps(text: str) -> dict[str, float]:
+    """``--exog-step``: ``"name=step,..."`` -> ``{name: step}`` (finite, non-negative)."""
+    from reach.errors import SpecificationError
+
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            step = float(value)
+        except ValueError:
+            step = float("nan")
+        if not sep or not name.strip() or not (step >= 0.0 and step != float("inf")):
+            raise SpecificationError(f"--exog-step: {item!r} is not NAME=STEP with a finite STEP >= 0")
+        out[name.strip()] = step
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
