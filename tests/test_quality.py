@@ -58,6 +58,8 @@ def test_every_fault_is_found_with_its_time_range_and_left_out():
     for lo, hi in ((0.0, 1.0), (4.0, 5.0), (8.0, 8.03)):
         assert not q.usable[(t > lo + 0.005) & (t < hi - 0.005)].any(), (lo, hi)
     assert q.usable[(t > 5.03) & (t < 7.9)].all() and by_kind["saturated"].action.startswith("rows kept")
+    # ... but not for fits of the commands (a saturated command is not what the motor's speed follows)
+    assert not q.command_usable[(t > 6.005) & (t < 7.19)].any() and q.command_usable[(t > 5.03) & (t < 5.79)].all()
     # the broken rotor-speed channel is not used at all, so its dropouts do not cost rows
     assert q.usable[(t > 2.0) & (t < 3.9)].all()
     assert q.to_dict()["bad_channels"] == ["omega_1", "vbat"]
@@ -123,6 +125,7 @@ def test_a_command_pinned_below_full_scale_is_a_saturation_and_a_free_peak_is_no
     assert "pwm_2" in sat and "cap of 50000" in sat["pwm_2"].message
     assert sat["pwm_2"].spans[0] == pytest.approx((3.0, 3.2), abs=0.01)
     assert q.usable.all()                                          # its rotor speed is measured
+    assert not q.command_usable[(t > 3.005) & (t < 3.39)].any() and q.command_usable[t < 2.75].all()
     # without rotor speeds the thrust comes from the command: the capped rows (and 0.2 s around) are left out
     q = check_quality(clean.drop(columns=[f"omega_{i}" for i in range(1, 5)]), rate_hz=RATE,
                       rotor_diameter=CF2_ROTOR_DIAMETER)

@@ -20,7 +20,9 @@ time stamps of the streams it was built from, and returns
   most :data:`MAX_DIP_S` excepted, and, when the ground is known, the vehicle
   above it), out of ground effect, no motor saturated whose thrust comes
   from its command (a motor with a usable rotor-speed channel is measured,
-  saturated or not), no time gap, no rotor-speed dropout or spike;
+  saturated or not; fits of the commands themselves, the speed models and
+  the per-motor gains, leave every saturation out), no time gap, no
+  rotor-speed dropout or spike;
 * the channels not to be used at all (a stuck channel; a rotor-speed channel
   with dropouts, or spikes, on more than :data:`DROPOUT_BROKEN_FRACTION` of the airborne
   rows, whose other readings are then not trusted either: on jana24 its
@@ -135,6 +137,11 @@ class DataQuality:
         Airborne rows, shape (n,).
     usable
         Rows usable for fits, shape (n,).
+    command_usable
+        Rows usable for fits of the motor commands (the speed models, the
+        per-motor gains): ``usable`` without a saturated motor, whose logged
+        command is not what its speed follows (at its cap, jana24-30's motor 3
+        turns 5-37 rad/s slower than its speed model says); shape (n,).
     bad_channels
         Channels not to be used at all.
     rate_hz
@@ -146,6 +153,7 @@ class DataQuality:
     findings: tuple[Finding, ...]
     airborne: np.ndarray
     usable: np.ndarray
+    command_usable: np.ndarray
     bad_channels: frozenset[str]
     rate_hz: float
     ground_height: float | None
@@ -370,15 +378,19 @@ def check_quality(
     pwm = np.column_stack([frame[f"pwm_{i}"].to_numpy(dtype=float) for i in range(1, 5)])
     limit = command_cap(pwm[airborne])
     where = "full PWM" if limit >= PWM_MAX - 1 else f"a cap of {limit:.0f} counts (the flight's highest command)"
+    saturated = np.zeros(n, dtype=bool)
     for i in range(1, 5):
         sat = airborne & (pwm[:, i - 1] >= limit)
         if not sat.any():
             continue
+        near = dilate(sat, int(round(SATURATION_MARGIN_S * rate_hz)))
+        saturated |= near
         measured = f"omega_{i}" in frame.columns and f"omega_{i}" not in bad
         if measured:
-            action = f"rows kept: motor {i}'s thrust comes from its measured rotor speed, not from its command"
+            action = (f"rows kept for the torques (motor {i}'s thrust comes from its measured rotor speed), "
+                      f"left out of the command fits (and {SATURATION_MARGIN_S} s after)")
         else:
-            leave_out |= dilate(sat, int(round(SATURATION_MARGIN_S * rate_hz)))
+            leave_out |= near
             action = f"rows left out (and {SATURATION_MARGIN_S} s after, the motor's lag)"
         findings.append(Finding("saturated", f"pwm_{i}", spans(sat, rate_hz), float(sat.sum() / n_air),
                                 f"motor {i} saturated at {where} on {sat.sum() / n_air:.1%} of the airborne "
@@ -412,5 +424,6 @@ def check_quality(
                                     f"of the airborne rows (lowest {frame['vbat'][airborne].min():.2f} V)",
                                     "informational (the rotor map takes the voltage)"))
 
-    return DataQuality(findings=tuple(findings), airborne=airborne, usable=airborne & ~leave_out,
+    usable = airborne & ~leave_out
+    return DataQuality(findings=tuple(findings), airborne=airborne, usable=usable, command_usable=usable & ~saturated,
                        bad_channels=frozenset(bad), rate_hz=float(rate_hz), ground_height=ground)

@@ -214,7 +214,8 @@ def _rotor_speed_path(frame: pd.DataFrame, quality: DataQuality, models: tuple[S
     kf = fit_thrust_coefficient(omega, frame["acc_z"].to_numpy(dtype=float), mass, usable)
     measured = [m for m in models if m.measured]
     found = dict(zip([m.motor for m in measured],
-                     speed_gains(omega, pwm, battery_voltage(frame, quality), base, measured, kf.value, usable, rate)))
+                     speed_gains(omega, pwm, battery_voltage(frame, quality), base, measured, kf.value,
+                                 quality.command_usable, rate)))
     notes = [f"thrust gain of motor {m.motor}: not identified (its rotor-speed channel is not usable)"
              for m in models if not m.measured]
     if not quality.good("vbat"):

@@ -122,13 +122,17 @@ def fit_speed_models(frame: pd.DataFrame, quality: DataQuality, rate_hz: float,
                      base: RotorMap) -> tuple[SpeedModel, ...]:
     """Each motor's speed model: fitted where its rotor-speed channel is usable, borrowed from those otherwise.
 
+    The fits take the rows usable for command fits (no motor saturated: a command pinned at a cap is not
+    the one the motor's speed follows).
+
     Returns ``()`` when the frame has no usable rotor-speed channel.
     """
     good = [i for i in range(1, 5) if f"omega_{i}" in frame.columns and quality.good(f"omega_{i}")]
     if not good:
         return ()
     drive = speed_drives(frame, quality, base)
-    fitted = check_lags([fit_speed_model(drive[:, i - 1], frame[f"omega_{i}"].to_numpy(dtype=float), quality.usable,
+    fitted = check_lags([fit_speed_model(drive[:, i - 1], frame[f"omega_{i}"].to_numpy(dtype=float),
+                                         quality.command_usable,
                                          rate_hz=rate_hz, motor=i) for i in good])
     own = {m.motor: m for m in fitted}
     return tuple(own[i] if i in own else borrowed_model(fitted, i) for i in range(1, 5))
