@@ -152,6 +152,20 @@ def within_exogenous_bounds(loop: PWALoop, X: Zonotope) -> Zonotope:
     return Zonotope(c, np.hstack([G, E]))
 
 
+def cut_to_bounds(loop: PWALoop, Z: np.ndarray) -> np.ndarray:
+    """States (rows) of a held loop with their exogenous regressors clipped to their bounds, the original states
+    unchanged (the deviations move with the equilibrium: ``-L`` times the clip); ``Z`` itself when not held.
+
+    A step ``Delta`` that would leave the bounds becomes the admissible step to the bound, no larger.
+    """
+    if loop.exog_step is None:
+        return Z
+    ex = loop.exog_slice
+    P, _ = loop.equilibrium
+    shift = np.clip(Z[:, ex], loop.exog_lo, loop.exog_hi) - Z[:, ex]
+    return Z + shift @ (2 * np.eye(P.shape[0]) - P)[:, ex].T
+
+
 def to_original(loop: PWALoop, Z: np.ndarray) -> np.ndarray:
     """States (rows) of a held loop in the original coordinates: the integrators etc. as they are, not deviations."""
     if loop.equilibrium is None:

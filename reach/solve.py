@@ -38,7 +38,7 @@ from .algorithms import TaylorZonotope, ZonotopePWA, ZonotopeSampled
 from .automaton import check_initial_set, mccormick_automaton, pwa_automaton
 from .continuous import AffineInclusion, GridCachedBounds, flowpipe
 from .controller import Actuator, PWALoop, RateLoop, pwa_loop, rate_loop
-from .held import held_loop, to_original
+from .held import cut_to_bounds, held_loop, to_original
 from .discrete import reach_steps
 from .firmware_loop import firmware_loop, reach_ticks
 from .errors import RelaxationBoxError, SpecificationError
@@ -521,10 +521,7 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
         for i, m in enumerate(loop.modes):
             sel = idx == i
             nxt[sel] = Z[sel] @ m.F.T + m.g
-        nxt += noise
-        if loop.exog_step is not None:
-            ex = loop.exog_slice
-            nxt[:, ex] = np.clip(nxt[:, ex], loop.exog_lo, loop.exog_hi)
+        nxt = cut_to_bounds(loop, nxt + noise)
         nxt[~ok] = np.nan
         Z = nxt
         out.append(Z.copy())

@@ -15,7 +15,7 @@ from reach.algorithms import ZonotopePWA
 from reach.errors import ModelDomainError, SpecificationError
 from reach.held import held_loop, to_original
 from reach.sets import Box
-from reach.solve import verify_pwa
+from reach.solve import simulate_pwa_loop, verify_pwa
 from reach.spaceex import export_spaceex
 from test_reach_pwa import GAINS, J
 
@@ -147,3 +147,30 @@ def test_a_witness_is_reported_in_the_original_coordinates():
     # the integrators start where they balance the offset and the held disturbance (not at the deviation 0)
     balance = (1.0 * 0.01 / J) * (-GAINS.K_I * x_I) + np.array([0.004, -0.003, 0.001]) + d
     assert balance == pytest.approx(np.zeros(3), abs=1e-9) and np.any(np.abs(x_I) > 1e-6)
+
+
+def test_simulations_of_the_held_loop_are_trajectories_of_the_original_loop():
+    """The witness search's trajectories: mapped back, each step is the original loop's with an admissible step
+    of d (at most its bound, d within its bounds), also where a step would have left the bounds."""
+    model = disturbed_model(residual=0.0)
+    free = pwa_loop(model, GAINS, actuator=ACT)
+    step = np.array([4e-3, 4e-3, 4e-3])
+    held = held_loop(free, step)
+    rng = np.random.default_rng(7)
+    n = len(held.names)
+    Z0 = np.zeros((50, n))
+    Z0[:, :3] = rng.uniform(-0.1, 0.1, (50, 3))
+    Z0[:, held.exog_slice] = rng.choice([-1.0, 1.0], (50, 3)) * (D_BOX - 1e-3)     # next to the bounds
+    ex = free.exog_slice
+    clipped = 0
+    for dist in ("extreme", "random"):
+        path = simulate_pwa_loop(held, Z0, 40, rng, dist)
+        assert not np.isnan(path).any()
+        orig = np.stack([to_original(held, z) for z in path])
+        for k in range(40):
+            d0, d1 = orig[k][:, ex], orig[k + 1][:, ex]
+            assert np.all(np.abs(d1 - d0) <= step + 1e-12) and np.all(np.abs(d1) <= D_BOX + 1e-12)
+            clipped += int(np.sum(np.isclose(np.abs(d1), D_BOX) & ~np.isclose(np.abs(d1 - d0), step)))
+            nxt = free.step(orig[k], np.zeros((50, 3)), d1, lambda phi: model.mode_of(phi, extrapolate=True))
+            np.testing.assert_allclose(orig[k + 1], nxt, atol=1e-10)
+    assert clipped > 0                                  # some steps were cut at a bound
