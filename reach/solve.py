@@ -605,6 +605,12 @@ def verify_pwa(
         width = loop.exog_hi - loop.exog_lo
         loop = held_loop(loop, [float(exog_step.get(r, width[i])) for i, r in enumerate(names_held)])
     mon = _monitor(monitor, period)
+    if loop.exog_step is not None and isinstance(mon, TargetMonitor):
+        moved = set(mon.target) - set(loop.names[: loop.n_out]) - set(names_held)
+        if moved:
+            raise SpecificationError(f"target on {sorted(moved)}: with held exogenous regressors those states are "
+                                     "deviations from their equilibrium; a target may name the rates and the "
+                                     "held regressors")
     default = {}
     for i, o in enumerate(loop.names[: loop.n_out]):
         j = list(model.regressors).index(o) if o in model.regressors else None

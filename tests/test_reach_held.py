@@ -108,6 +108,8 @@ def test_bad_holds_are_refused(tmp_path):
             held_loop(loop, step)
     with pytest.raises(SpecificationError, match="held already"):
         held_loop(held_loop(loop, [0.0] * 3), [0.0] * 3)
+    with pytest.raises(SpecificationError, match="deviations"):
+        verify_pwa(disturbed_model(), GAINS, None, "target:p_I=-1:1", exog_step=SLOW)
     with pytest.raises(SpecificationError, match="unknown regressor"):
         verify_pwa(disturbed_model(), GAINS, None, "bounded", exog_step={"vbat": 0.1})
     held = held_loop(loop, [0.0] * 3)
