@@ -132,7 +132,7 @@ def test_the_command_line_holds_what_exog_step_names(tmp_path, capsys, repo_root
     assert main(base + ["--exog-step", "d_p=5e-4,d_q=5e-4,d_r=5e-4", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["verdict"] == "proved" and doc["exogenous_held"]["step"] == SLOW
-    for bad in ("d_p=-1", "d_p", "d_p=inf", "=0.1"):
+    for bad in ("d_p=-1", "d_p", "d_p=inf", "=0.1", "d_p=0.1,d_p=0.2"):
         assert main(base + ["--exog-step", bad]) == 1
         err = capsys.readouterr().err.strip()
         assert "--exog-step" in err and "\n" not in err

@@ -219,6 +219,8 @@ def _exog_steps(text: str) -> dict[str, float]:
             step = float("nan")
         if not sep or not name.strip() or not (step >= 0.0 and step != float("inf")):
             raise SpecificationError(f"--exog-step: {item!r} is not NAME=STEP with a finite STEP >= 0")
+        if name.strip() in out:
+            raise SpecificationError(f"--exog-step: {name.strip()!r} given twice")
         out[name.strip()] = step
     return out
 
