@@ -100,7 +100,7 @@ def held_loop(loop: PWALoop, step: ArrayLike) -> PWALoop:
     P[np.ix_(free[rows], ex)] = L[rows]
     p = np.zeros(n)
     p[free[rows]] = l[rows]
-    P_inv = 2 * np.eye(n) - P                      # P = I + E with E^2 = 0
+    P_inv = _inverse(P)
     modes = []
     for mode in loop.modes:
         F, g = holding(mode)
@@ -118,6 +118,12 @@ def held_loop(loop: PWALoop, step: ArrayLike) -> PWALoop:
                    command_offset=None if loop.command_offset is None else loop.command_offset + loop.command_map @ p,
                    raw_command_map=raw, raw_command_offset=raw_offset, noise_generators=N, exog_step=step,
                    equilibrium=(P, p))
+
+
+def _inverse(P: np.ndarray) -> np.ndarray:
+    """The inverse of the coordinate change ``P = I + E``: ``E`` maps the held regressors onto the other states
+    only, so ``E^2 = 0`` and ``P^-1 = I - E``."""
+    return 2 * np.eye(P.shape[0]) - P
 
 
 def within_exogenous_bounds(loop: PWALoop, X: Zonotope) -> Zonotope:
@@ -163,7 +169,7 @@ def cut_to_bounds(loop: PWALoop, Z: np.ndarray) -> np.ndarray:
     ex = loop.exog_slice
     P, _ = loop.equilibrium
     shift = np.clip(Z[:, ex], loop.exog_lo, loop.exog_hi) - Z[:, ex]
-    return Z + shift @ (2 * np.eye(P.shape[0]) - P)[:, ex].T
+    return Z + shift @ _inverse(P)[:, ex].T
 
 
 def to_original(loop: PWALoop, Z: np.ndarray) -> np.ndarray:

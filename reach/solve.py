@@ -495,6 +495,15 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
     actuator gain the nominal gain is simulated (torque errors zero).
     """
     rng = rng or np.random.default_rng(0)
+
+    def draw(shape: tuple[int, int]) -> np.ndarray:
+        """Where in its interval each disturbance lies, as a fraction (0.5: the middle)."""
+        if disturbance == "zero":
+            return np.full(shape, 0.5)
+        if disturbance == "extreme":
+            return rng.integers(0, 2, shape).astype(float)
+        return rng.random(shape)
+
     Z = np.array(Z0, dtype=float)
     out = [Z.copy()]
     for _ in range(n_steps):
@@ -505,18 +514,10 @@ def simulate_pwa_loop(loop: PWALoop, Z0: np.ndarray, n_steps: int, rng: np.rando
         idx = np.where(ok, idx, 0)
         lo = np.stack([loop.modes[i].noise_lo for i in idx])
         hi = np.stack([loop.modes[i].noise_hi for i in idx])
-        if disturbance == "zero":
-            u = np.full(lo.shape, 0.5)
-        elif disturbance == "extreme":
-            u = rng.integers(0, 2, lo.shape).astype(float)
-        else:
-            u = rng.random(lo.shape)
-        noise = lo + u * (hi - lo)
+        noise = lo + draw(lo.shape) * (hi - lo)
         if loop.noise_generators is not None:
             N = loop.noise_generators
-            xi = {"zero": np.zeros, "extreme": lambda s: 2.0 * rng.integers(0, 2, s) - 1.0,
-                  "random": lambda s: 2.0 * rng.random(s) - 1.0}[disturbance]((Z.shape[0], N.shape[1]))
-            noise = noise + xi @ N.T
+            noise = noise + (2.0 * draw((Z.shape[0], N.shape[1])) - 1.0) @ N.T
         nxt = np.empty_like(Z)
         for i, m in enumerate(loop.modes):
             sel = idx == i
