@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ident.pwa.block_shape import block_shape_names
 from ident.modelio import load_model
 from ident.logs.readers import read_log
 from ident.vehicle.sim import simulate_flight, write_flight
@@ -118,7 +119,11 @@ def test_rate_model_beats_the_baselines_and_conforms(doc: dict) -> None:
     errors = rates_doc["errors"]
     assert rates_doc["errors_on"] == "validation" and errors["horizons"] == [1, 10, 50]
     models = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
-    assert set(models) == {"constant", "arx", "physics", "physics_disturbance", "quadid"}
+    # the samples' gyro is logged at 500 Hz: the block shape joins, and the constant predictor at the latest sample
+    assert set(models) == {"constant", "arx", "physics", "physics_disturbance", "latest_sample", "quadid"}
+    assert rates_doc["block_shape"] == list(block_shape_names(4))
+    assert models["quadid"][0] < models["latest_sample"][0]
+    assert "without its gyro block shape" in doc["conformance"]["model_note"]
     assert np.allclose(models["constant"], 1.0)
     # better than "the rates stay constant" at every horizon, and than the physics model (the linearised
     # hover model with the identified inertias plus the gyroscopic coupling)

@@ -10,9 +10,11 @@ from dataclasses import replace
 from pathlib import Path
 
 from ident.logs.readers import read_log
+from ident.pwa.block_shape import without_block_shape
 from ident.pwa.rates import RATE_REGRESSORS, rate_frame
 from ident.vehicle.description import load_vehicle
 from ident.vehicle.sim import CF21_NOMINAL
+from ident.vehicle.torque import torque_path
 from quadid.pipeline import rates
 
 REPO = Path(__file__).resolve().parents[1]
@@ -33,6 +35,19 @@ def test_nanodrone_preset_reads_rates_rotor_speeds_and_pose(shared_data):
     assert frame["omega_1"].iloc[1000] == pytest.approx(raw["m1_erpm"].iloc[1000] * 2 * np.pi / 360)
     assert frame["quat_y"].iloc[1000] == pytest.approx(-raw["qy"].iloc[1000])
     assert frame["vel_e"].iloc[1000] == pytest.approx(-raw["vy"].iloc[1000])
+
+
+def test_rate_rows_leave_a_saturated_motor_out_even_with_its_rotor_speed_measured(shared_data):
+    from benchmarks.nanodrone import BENCHMARK_VEHICLE
+
+    log = read_log(shared_data / "flights" / "nanodrone" / "square_20251017_run1.parquet")
+    frame = rate_frame(log, BENCHMARK_VEHICLE, torque_source="rotor-speed")
+    _, path = torque_path(log, BENCHMARK_VEHICLE, rate_hz=100.0)
+    saturated = path.quality.usable & ~path.quality.command_usable
+    # the quality mask keeps these rows (the rotor speeds are measured); the rate model does not fit on them
+    assert saturated.mean() > 0.02 and "saturated at full PWM" in frame.attrs["note"]
+    assert not frame["usable"].to_numpy()[saturated[: len(frame)]].any()
+    assert frame["usable"].mean() > 0.5
 
 
 @pytest.fixture(scope="module")
@@ -82,11 +97,12 @@ def test_held_back_jana_flight_beats_every_baseline(jana):
     assert fit.model.regressors[: len(RATE_REGRESSORS)] == RATE_REGRESSORS
     errors = rates.prediction_errors(fit, train, held, fit.refined.X_val, vehicle.params)
     ratio = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
-    # issue 12: at most 1.0x the constant predictor at 10 and 50 steps on the held-back flight (here
-    # about 0.79 / 0.64 / 0.75 at 1 / 10 / 50 steps, 0.85 / 0.66 / 0.76 with point-sampled rates); the one-step
-    # target of 0.75x is not reached
-    assert ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9 and ratio["quadid"][0] < 0.85
-    assert errors["targets"]["1"]["at_most"] == 0.75 and errors["targets"]["50"]["met"]
+    # issue 12: at most 0.75x the constant predictor at one step and 1.0x at 10 and 50 steps on the held-back
+    # flight (here about 0.60 / 0.59 / 0.72 at 1 / 10 / 50 steps; 0.78 / 0.60 / 0.72 without the gyro block's
+    # shape): the block shape, not the latest gyro sample alone (0.80 at one step), makes the one-step target
+    assert ratio["quadid"][0] < 0.7 and ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9
+    assert errors["targets"]["1"]["at_most"] == 0.75 and all(t["met"] for t in errors["targets"].values())
+    assert ratio["quadid"][0] < ratio["latest_sample"][0] - 0.1 and ratio["latest_sample"][2] > 0.95
     # the baselines the issue names: ARX on the same regressors and physics (identified vehicle) both lose to
     # "constant" at 50 steps; the disturbance state helps the physics at every horizon (here 6.8 -> 1.2 at one
     # step, 33 -> 15 at 50) but does not make it a predictor: the constrained, refined modes do the rest
@@ -100,6 +116,7 @@ def test_held_back_jana_flight_beats_every_baseline(jana):
 def test_conformance_covers_the_held_back_jana_flight(jana):
     train, held, fit, _ = jana
     window = fit.selection["observer_window"]
-    result = rates.held_back_conformance(fit.model, train, held, window, 10)
+    # the pipeline's conformance replays the model without the block shape (what every step after the first is)
+    result = rates.held_back_conformance(without_block_shape(fit.model), train, held, window, 10)
     assert result.samples + result.unchecked == held.X.shape[0]
     assert result.coverage >= 0.95 and result.inside_fraction >= 0.95, result.to_dict()

@@ -139,9 +139,10 @@ class DataQuality:
         Rows usable for fits, shape (n,).
     command_usable
         Rows usable for fits of the motor commands (the speed models, the
-        per-motor gains): ``usable`` without a saturated motor, whose logged
-        command is not what its speed follows (at its cap, jana24-30's motor 3
-        turns 5-37 rad/s slower than its speed model says); shape (n,).
+        per-motor gains) and of the rate model: ``usable`` without a saturated
+        motor, whose logged command is not what its speed follows (at its cap,
+        jana24-30's motor 3 turns 5-37 rad/s slower than its speed model says)
+        and whose stretches the rate model does not predict from; shape (n,).
     bad_channels
         Channels not to be used at all.
     rate_hz

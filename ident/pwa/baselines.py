@@ -9,6 +9,9 @@ model's regressors, with ``predict(phi)`` and batched open-loop
   (the nano-drone benchmark's naive baseline; on closed-loop flights it is hard
   to beat: the controller keeps the rates small and mean-reverting, while an
   open-loop model integrates every torque it gets wrong);
+* :class:`LatestSample`: the rates stay at the latest native gyro sample, for
+  rows that carry the gyro block's shape (a 500 Hz gyro at 100 Hz: the
+  constant predictor that knows what the block mean hides);
 * :func:`fit_arx`: one affine map fitted by least squares on the same regressors
   (unconstrained, one-step), as a one-mode PWA model;
 * :class:`PhysicsRates`: Euler's equations with the given vehicle,
@@ -67,6 +70,34 @@ class ConstantRates:
         """``(B, T, 3)``: the initial rates repeated over the ``T`` predicted steps."""
         P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
         Y = np.repeat(P0[:, None, self._rates], R.shape[1] + 1, axis=1)
+        return Y[0] if single else Y
+
+
+class LatestSample:
+    """The constant predictor at the latest native gyro sample: every future rate equals it.
+
+    Of rows with the block shape regressors (:mod:`ident.pwa.block_shape`):
+    the latest sample is the block mean plus ``p_b0`` (``q_b0``, ``r_b0``),
+    the rate at the block's end (the mean is centred half a block earlier),
+    with the vibration the mean averages out.
+    """
+
+    outputs: tuple[str, ...] = _RATES
+
+    def __init__(self, regressors: Sequence[str]) -> None:
+        self.regressors = tuple(regressors)
+        self._rates = _columns(self.regressors, _RATES)
+        self._latest = _columns(self.regressors, [f"{a}_b0" for a in _RATES])
+
+    def predict(self, phi: ArrayLike) -> np.ndarray:
+        """The latest sample of each regressor row."""
+        P = np.atleast_2d(np.asarray(phi, dtype=float))
+        return P[:, self._rates] + P[:, self._latest]
+
+    def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray:
+        """``(B, T, 3)``: the latest sample at the start repeated over the ``T`` predicted steps."""
+        P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
+        Y = np.repeat(self.predict(P0)[:, None], R.shape[1] + 1, axis=1)
         return Y[0] if single else Y
 
 

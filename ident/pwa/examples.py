@@ -11,6 +11,9 @@
   ``u`` uniform in ``[-4, 4]``, noise variance 0.01 by default.
 * :func:`slab_rate_model` — a rate-dynamics PWA model with known regions, for
   the verification of sampled PWA closed loops.
+* :func:`closed_loop_rate_flights`, :func:`fast_gyro_rate_flights` — rate data
+  of closed-loop flights with a slow outside torque, at the model's rate or
+  logged by a faster, vibrating gyro (for the refinement and the block shape).
 """
 
 from __future__ import annotations
@@ -183,6 +186,16 @@ def excited_flights(model: PWAModel, noise: float, n: int = 2000, n_seg: int = 4
     return np.array(X), np.array(Y), np.array(S)
 
 
+def _reference_and_disturbance(rng: np.random.Generator, t: np.ndarray,
+                                disturbance: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(len(t), 3)`` a multisine rate reference (0.3-4 Hz) and a slow outside torque (0.05-0.3 Hz) at ``t``."""
+    f_ref, ph_ref = rng.uniform(0.3, 4.0, (4, 3)), rng.uniform(0, 2 * np.pi, (4, 3))
+    ref = 0.4 * np.sin(2 * np.pi * f_ref[None] * t[:, None, None] + ph_ref[None]).sum(axis=1)
+    f_d, ph_d = rng.uniform(0.05, 0.3, (3, 3)), rng.uniform(0, 2 * np.pi, (3, 3))
+    dist = disturbance / 2 * np.sin(2 * np.pi * f_d[None] * t[:, None, None] + ph_d[None]).sum(axis=1)
+    return ref, dist
+
+
 def closed_loop_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: float = 0.01,
                              J: np.ndarray = (1.66e-5, 1.66e-5, 2.93e-5), disturbance: float = 3e-4,
                              time_constant: float = 0.03, gyro_noise: float = 0.01,
@@ -211,10 +224,7 @@ def closed_loop_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: f
     t = np.arange(per + 1) * dt
     X, Y, S = [], [], []
     for s in range(n_seg):
-        f_ref, ph_ref = rng.uniform(0.3, 4.0, (4, 3)), rng.uniform(0, 2 * np.pi, (4, 3))
-        ref = 0.4 * np.sin(2 * np.pi * f_ref[None] * t[:, None, None] + ph_ref[None]).sum(axis=1)
-        f_d, ph_d = rng.uniform(0.05, 0.3, (3, 3)), rng.uniform(0, 2 * np.pi, (3, 3))
-        dist = disturbance / 2 * np.sin(2 * np.pi * f_d[None] * t[:, None, None] + ph_d[None]).sum(axis=1)
+        ref, dist = _reference_and_disturbance(rng, t, disturbance)
         w = np.zeros(3)
         tau = np.zeros(3)
         integral = np.zeros(3)
@@ -233,5 +243,70 @@ def closed_loop_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: f
         W, T = np.array(rows_w), np.array(rows_tau)
         X.append(np.hstack([W[:-1], T[:-1]]))
         Y.append(W[1:])
+        S.append(np.full(per, s))
+    return np.vstack(X), np.vstack(Y), np.concatenate(S)
+
+
+def fast_gyro_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: float = 0.01, sub: int = 5,
+                           J: np.ndarray = (1.66e-5, 1.66e-5, 2.93e-5), vibration: float = 0.05,
+                           vibration_hz: tuple[float, float] = (55.0, 75.0), disturbance: float = 3e-4,
+                           time_constant: float = 0.03, gyro_noise: float = 0.005,
+                           torque_noise: float = 1e-5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-loop rate flights logged by a gyro ``sub`` times faster than the model, with frame vibration.
+
+    As :func:`closed_loop_rate_flights` (PI rate loop, first-order actuator
+    lag, a slow outside torque), but stepped and controlled at ``dt / sub``,
+    and the gyro measures the rates plus a vibration of the frame: per axis a
+    sinusoid of ``vibration`` [rad/s] whose frequency wanders slowly within
+    ``vibration_hz`` (the 50-80 Hz of a real Crazyflie's gyro), plus white
+    noise. Rows are on the model's clock as :func:`ident.pwa.rates.rate_frame`
+    puts a fast log: the rates are the mean of the ``sub`` gyro samples up to
+    each instant, the block shape (:mod:`ident.pwa.block_shape`) their latest
+    ``min(sub - 1, 4)`` deviations from it, the torques the mean over the
+    interval moved half a block later.
+
+    Returns
+    -------
+    X, Y, segment
+        Regressors ``(p, q, r, tau_phi, tau_theta, tau_psi, p_b0, ..., r_b{m-1})``,
+        next-step rates (block means) and the flight index.
+    """
+    from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES
+
+    inertia = np.asarray(J, dtype=float).reshape(3)
+    rng = np.random.default_rng(seed)
+    h = dt / sub
+    a = np.exp(-h / time_constant)
+    kp, ki = 20.0 * inertia, 100.0 * inertia
+    count = min(sub - 1, BLOCK_SHAPE_SAMPLES)
+    per = n // n_seg
+    steps = (per + 2) * sub
+    t = np.arange(steps) * h
+    X, Y, S = [], [], []
+    for s in range(n_seg):
+        ref, dist = _reference_and_disturbance(rng, t, disturbance)
+        lo, hi = vibration_hz
+        wander = np.sin(2 * np.pi * rng.uniform(0.1, 0.5, 3)[None] * t[:, None] + rng.uniform(0, 2 * np.pi, 3)[None])
+        phase = np.cumsum(2 * np.pi * (lo + (hi - lo) * (0.5 + 0.5 * wander)) * h, axis=0)
+        vib = vibration * np.sin(phase + rng.uniform(0, 2 * np.pi, 3)[None])
+        w, tau, integral = np.zeros(3), np.zeros(3), np.zeros(3)
+        gyro, applied = np.empty((steps, 3)), np.empty((steps, 3))
+        for i in range(steps):
+            gyro[i] = w + vib[i] + gyro_noise * rng.standard_normal(3)
+            err = ref[i] - gyro[i]
+            integral += err * h
+            tau_next = a * tau + (1.0 - a) * (kp * err + ki * integral)
+            applied[i] = 0.5 * (tau + tau_next)
+            w = w + h * (applied[i] + dist[i]) / inertia
+            tau = tau_next
+        ends = np.arange(1, per + 2) * sub  # block k ends at native sample ends[k]
+        blocks = np.stack([gyro[e - sub + 1:e + 1] for e in ends])  # (rows, sub, 3)
+        rates = blocks.mean(axis=1)
+        shape = (blocks[:, ::-1][:, :count] - rates[:, None]).transpose(0, 2, 1).reshape(len(ends), 3 * count)
+        half = (sub - 1) // 2
+        torques = np.stack([applied[e - half:e - half + sub].mean(axis=0) for e in ends])
+        torques += torque_noise * rng.standard_normal(torques.shape)
+        X.append(np.hstack([rates[:-1], torques[:-1], shape[:-1]]))
+        Y.append(rates[1:])
         S.append(np.full(per, s))
     return np.vstack(X), np.vstack(Y), np.concatenate(S)

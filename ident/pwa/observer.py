@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ident.errors import IdentError
+from ident.pwa.block_shape import shape_columns
 from ident.pwa.model import PWAModel
 
 
@@ -131,6 +132,13 @@ def disturbance_regressors(model: RateModel, X: ArrayLike, Y: ArrayLike, segment
                            window: int = OBSERVER_WINDOW) -> np.ndarray:
     """The regressor matrix of ``model`` (with its disturbance columns) from the other regressors.
 
+    The residual averaged is the model's with ``d = 0`` and without the gyro
+    block's shape (:mod:`ident.pwa.block_shape`): the disturbance is that of
+    the steps after a rollout's first, which have no block shape (with it, on
+    the jana flights, the roll and pitch estimates move by about 0.007 rad/s
+    per sample RMS and the 10-step error grows by up to 0.07 of the constant
+    predictor's).
+
     Parameters
     ----------
     model
@@ -156,6 +164,7 @@ def disturbance_regressors(model: RateModel, X: ArrayLike, Y: ArrayLike, segment
     if X.shape[1] != len(model.regressors) - 3:
         raise IdentError(f"{X.shape[1]} regressor columns, the model has {len(model.regressors) - 3} besides d")
     zero = np.hstack([X, np.zeros((X.shape[0], 3))])
+    zero[:, shape_columns(model.regressors)] = 0.0
     residual = np.asarray(Y, dtype=float) - model.predict(zero)
     return np.hstack([X, windowed_past_mean(residual, segment, window)])
 

@@ -15,8 +15,12 @@ the one the vehicle identification uses): from the measured rotor speeds where
 the channel is good (``F_i = k_f omega_i^2`` with the vehicle's identified
 thrust coefficient), else from the PWMs through the vehicle's rotor map, gains
 and motor lags; the rows usable for fits are the data-quality mask
-(:mod:`ident.logs.quality`: airborne, out of ground effect, no saturation,
-dropout or time gap). ``torque_source="pwm"`` takes every torque from the PWMs.
+(:mod:`ident.logs.quality`: airborne, out of ground effect, no dropout or
+time gap) without the stretches where a motor is saturated, even where its
+rotor speed is measured (``DataQuality.command_usable``: kept, those
+stretches took the nano-drone model from 0.92 to 1.05x the constant
+predictor at 10 steps on its test flights, and ARX from 1.25 to 1.77x).
+``torque_source="pwm"`` takes every torque from the PWMs.
 
 Timing (``torque_delay``): the logged gyro lags the torque that accelerates
 the body (the firmware's gyro low-pass, the thrust's build-up); a delay
@@ -36,16 +40,19 @@ a clock of ``m`` samples per model step. The rate at row ``k`` is the mean
 of the ``m`` gyro samples up to and including ``t_k`` (the block ending at
 ``t_k``: causal, and no sample shared with row ``k + 1``'s), not the sample
 at ``t_k`` alone: a 500 Hz gyro carries 50-80 Hz vibration that a point
-sample at 100 Hz aliases into the rate sequence as noise no model can
-predict (the block mean halves it at 60 Hz and takes a quarter of it at
-80 Hz). Its centre lies ``(m - 1) / 2`` native samples before ``t_k``, so
-the torques are moved that much later as well (on top of ``torque_delay``)
-before they are averaged over each interval: for a rigid body the change of
-the rates' block mean from row ``k`` to ``k + 1`` is then the interval mean
-torque over ``J`` up to the torque's curvature within 10 ms (the exact
-weighting is a triangle over two intervals; on the jana flights it moves
-the chosen model's error ratios by at most 0.002). Logs at the model rate
-(``m = 1``) are used as they are.
+sample at 100 Hz aliases into the rate sequence as noise that the 100 Hz
+rates cannot predict (the block mean halves it at 60 Hz and takes a quarter
+of it at 80 Hz). How the block's samples lie about its mean is kept as well
+(the block shape ``p_b0, ...``, :mod:`ident.pwa.block_shape`): measured
+before ``t_k``, it tells the next step what the mean hides. The block mean's
+centre lies ``(m - 1) / 2`` native samples before ``t_k``, so the torques
+are moved that much later as well (on top of ``torque_delay``) before they
+are averaged over each interval: for a rigid body the change of the rates'
+block mean from row ``k`` to ``k + 1`` is then the interval mean torque over
+``J`` up to the torque's curvature within 10 ms (the exact weighting is a
+triangle over two intervals; on the jana flights it moves the chosen model's
+error ratios by at most 0.002). Logs at the model rate (``m = 1``) are used
+as they are.
 """
 
 from __future__ import annotations
@@ -58,6 +65,7 @@ import pandas as pd
 
 from ident.errors import FitError
 from ident.logs.flightlog import FlightLog
+from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES, block_shape_names
 from ident.pwa.model import parse_regressor_name
 from ident.rotor.map import published_map
 from ident.vehicle.description import VehicleDescription
@@ -121,7 +129,10 @@ class RateData:
         mean over the block ending at each instant), ``tau_phi, tau_theta,
         tau_psi`` [N m] and ``F`` [N] averaged over each interval, ``vbat``
         [V] (NaN when not logged), ``u, v, w`` [m/s] (at the instants) when
-        every flight has them, ``usable`` (every native row of the rates'
+        every flight has them, the block shape ``p_b0, ...`` (deviations of
+        the latest native gyro samples from the block mean,
+        :mod:`ident.pwa.block_shape`) when the gyro is faster than the model,
+        ``usable`` (every native row of the rates'
         block and of the interval usable for fits) and ``segment`` (the
         flight index). See the module docstring for the timing.
     dt
@@ -169,6 +180,26 @@ def _ending_blocks(values: np.ndarray, sub: int, n: int, fill: bool | None = Non
     if fill is not None:
         head[...] = fill
     return np.concatenate([head, values])[: n * sub].reshape(n, sub, *values.shape[1:])
+
+
+def native_samples(log: FlightLog, dt: float = RATE_DT) -> int:
+    """Native samples per model step of ``log``'s torque inputs (at most :data:`MAX_RATE_HZ`), at least 1."""
+    inputs = [c for c in (*TORQUE_COLUMNS, *ROTOR_SPEEDS, "vbat") if log.has(c)]
+    native = min(MAX_RATE_HZ, max(log.find(c).rate_hz for c in inputs))
+    return max(1, int(round(native * dt)))
+
+
+def block_shape_count(log: FlightLog, dt: float = RATE_DT) -> int:
+    """Native gyro samples per axis the frame's block shape keeps (:mod:`ident.pwa.block_shape`).
+
+    ``min(m - 1, BLOCK_SHAPE_SAMPLES)`` for ``m`` native samples per step when
+    the gyro is logged at the native rate itself (a slower gyro, put on the
+    native clock, has no shape of its own), else 0.
+    """
+    sub = native_samples(log, dt)
+    if sub < 2 or not log.has("gyro_x") or log.find("gyro_x").rate_hz < 0.9 * sub / dt:
+        return 0
+    return min(sub - 1, BLOCK_SHAPE_SAMPLES)
 
 
 def rate_frame(
@@ -219,9 +250,7 @@ def rate_frame(
         missing += [c for c in ROTOR_SPEEDS if not log.has(c)]
     if missing:
         raise FitError(f"{log.meta.source}: the rates preset needs columns {', '.join(missing)}")
-    inputs = [c for c in (*TORQUE_COLUMNS, *ROTOR_SPEEDS, "vbat") if log.has(c)]
-    native = min(MAX_RATE_HZ, max(log.find(c).rate_hz for c in inputs))
-    sub = max(1, int(round(native * dt)))
+    sub = native_samples(log, dt)
     frame, path = torque_path(log, vehicle, rate_hz=sub / dt, extra=(*_QUAT, *_EULER),
                               rotor_speeds=torque_source != "pwm")
     if torque_source == "rotor-speed" and path.omega is None:
@@ -232,8 +261,10 @@ def rate_frame(
     wrench = _delayed(np.column_stack([path.thrust, path.torques]), torque_delay * sub / dt + (sub - 1) / 2)
     blocks = wrench[: n * sub].reshape(n, sub, 4).mean(axis=1)
     take = np.arange(n) * sub
-    rates = _ending_blocks(frame[list(_GYRO.values())].to_numpy(dtype=float), sub, n).mean(axis=1)
-    rates_usable = _ending_blocks(path.usable, sub, n, fill=False).all(axis=1)
+    gyro = _ending_blocks(frame[list(_GYRO.values())].to_numpy(dtype=float), sub, n)
+    rates = gyro.mean(axis=1)
+    fit_rows = path.quality.command_usable
+    rates_usable = _ending_blocks(fit_rows, sub, n, fill=False).all(axis=1)
     vbat = (frame["vbat"].to_numpy()[: n * sub].reshape(n, sub).mean(axis=1) if "vbat" in frame.columns
             else np.full(n, np.nan))
     out = pd.DataFrame({
@@ -241,8 +272,12 @@ def rate_frame(
         **{name: rates[:, i] for i, name in enumerate(_GYRO)},
         "tau_phi": blocks[:, 1], "tau_theta": blocks[:, 2], "tau_psi": blocks[:, 3], "F": blocks[:, 0],
         "vbat": vbat,
-        "usable": path.usable[: n * sub].reshape(n, sub).all(axis=1) & rates_usable,
+        "usable": fit_rows[: n * sub].reshape(n, sub).all(axis=1) & rates_usable,
     })
+    count = block_shape_count(log, dt)
+    if count:
+        deviation = gyro[:, ::-1][:, :count] - rates[:, None, :]  # (n, count, 3), the latest sample first
+        out[list(block_shape_names(count))] = deviation.transpose(0, 2, 1).reshape(n, 3 * count)
     velocity = body_velocity(frame.iloc[take])
     if velocity is not None:
         out[list(BODY_VELOCITY)] = velocity

@@ -14,7 +14,11 @@ Each mode ``i`` is therefore parameterised around the physics, per rate output
 
 with no coupling to the other rates or torques, ``x`` the other regressors
 (body velocity), ``d`` the disturbance state of :mod:`ident.pwa.observer`
-(coefficient one) and the bounds of :class:`PhysicalBounds`:
+(coefficient one) and the bounds of :class:`PhysicalBounds`; with a gyro
+faster than the model, each output also gets ``s_o^T z_o,k``, its own axis's
+block shape (:mod:`ident.pwa.block_shape`), at a rollout's first step only,
+fitted by least squares on the refined mode's one-step residual after the
+rest (the step it serves):
 
 * ``a_o = exp(-D_o dt)`` with a damping rate ``D_o`` in ``damping`` [1/s]:
   the rate block is diagonal with spectral radius ``max a_o < 1``, stable
@@ -55,6 +59,7 @@ from scipy.optimize import least_squares
 
 from ident.errors import FitError
 from ident.metrics import residual_bounds, window_starts
+from ident.pwa.block_shape import ShapeAtStart, block_shape_axis, has_block_shape
 from ident.pwa.model import PWAModel
 from ident.pwa.observer import (OBSERVER_WINDOW, HeldDisturbance, add_disturbance, disturbance_regressors,
                                 has_disturbance, windowed_past_mean, with_domain)
@@ -107,7 +112,7 @@ class PhysicalBounds:
 
 
 class _Layout:
-    """Where the rates, torques and other regressors of a rate model sit."""
+    """Where the rates, torques, block shape and other regressors of a rate model sit."""
 
     def __init__(self, regressors: Sequence[str], outputs: Sequence[str]) -> None:
         regs = list(regressors)
@@ -116,17 +121,22 @@ class _Layout:
                            f"tau_theta, tau_psi; got outputs {list(outputs)}, regressors {regs}")
         self.rates = [regs.index(r) for r in RATES]
         self.torques = [regs.index(t) for t in TORQUES]
-        self.others = [i for i in range(len(regs)) if i not in self.rates + self.torques]
+        self.shape = [[i for i, name in enumerate(regs) if block_shape_axis(name) == o] for o in range(3)]
+        shaped = [i for cols in self.shape for i in cols]
+        self.others = [i for i in range(len(regs)) if i not in self.rates + self.torques + shaped]
         self.n_reg = len(regs)
 
-    def theta(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, E: np.ndarray) -> np.ndarray:
+    def theta(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, E: np.ndarray,
+              S: Sequence[np.ndarray] = ((), (), ())) -> np.ndarray:
         """``(n_reg + 1, 3)`` theta of one mode: rate coefficients ``a``, own torque gains ``b``, constants
-        ``c`` and the other regressors' coefficients ``E`` (3, n_others)."""
+        ``c``, the other regressors' coefficients ``E`` (3, n_others) and each axis's coefficients of its own
+        block shape ``S`` (zero when not given)."""
         th = np.zeros((self.n_reg + 1, 3))
         for o in range(3):
             th[self.rates[o], o] = a[o]
             th[self.torques[o], o] = b[o]
             th[self.others, o] = E[o]
+            th[self.shape[o][:len(S[o])], o] = S[o]
         th[-1] = c
         return th
 
@@ -229,6 +239,23 @@ def _with_bounds(model: PWAModel, X: np.ndarray, Y: np.ndarray, X_val: np.ndarra
     return replace(model, modes=tuple(modes))
 
 
+def _shape_gains(residual: np.ndarray, X: np.ndarray, shape: Sequence[Sequence[int]]) -> list[np.ndarray]:
+    """Per axis the least-squares coefficients of the one-step ``residual`` on that axis's block shape columns.
+
+    The block shape enters a rollout's first step only, so it is fitted for
+    that step (with a constant, dropped: the shape has zero mean, the mode's
+    constant is refined with the rest); zero for a mode without rows.
+    """
+    gains = []
+    for o, cols in enumerate(shape):
+        if residual.shape[0] <= len(cols) + 1:
+            gains.append(np.zeros(len(cols)))
+            continue
+        coef = np.linalg.lstsq(np.c_[X[:, cols], np.ones(len(X))], residual[:, o], rcond=None)[0]
+        gains.append(coef[:-1])
+    return gains
+
+
 @dataclass(frozen=True)
 class RefinedRates:
     """What :func:`refine_modes` returns.
@@ -252,9 +279,10 @@ class RefinedRates:
     cost_after: float
 
     @property
-    def predictor(self) -> PWAModel | HeldDisturbance:
-        """The model as it predicts: with a disturbance state, that state held from each start."""
-        return HeldDisturbance(self.model) if has_disturbance(self.model) else self.model
+    def predictor(self) -> PWAModel | ShapeAtStart | HeldDisturbance:
+        """The model as it predicts: the block shape at each start's first step only, the disturbance state held."""
+        model = ShapeAtStart(self.model) if has_block_shape(self.model) else self.model
+        return HeldDisturbance(model) if has_disturbance(model) else model
 
 
 def refine_modes(
@@ -374,7 +402,13 @@ def refine_modes(
                          for a, b, c, E in (lay.split(m.theta) for m in model.modes)])
     cost_before = float(np.mean(rollout(x0) ** 2))
     sol = least_squares(rollout, x0, bounds=(lo, hi), x_scale="jac", max_nfev=max_nfev)
-    thetas = [lay.theta(*p) for p in unpack(sol.x)]
+    params = unpack(sol.x)
+    if any(lay.shape):
+        g = drive(params)
+        A = np.stack([p[0] for p in params])
+        residual = Y - (A[labels] * W + g[labels, np.arange(X.shape[0])] + disturbance(params, g))
+        params = [(*p, _shape_gains(residual[labels == i], X[labels == i], lay.shape)) for i, p in enumerate(params)]
+    thetas = [lay.theta(*p) for p in params]
     refined = replace(model, modes=tuple(replace(m, theta=th) for m, th in zip(model.modes, thetas)))
     X_val = Y_val = None
     if validation is not None:

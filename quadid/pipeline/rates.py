@@ -5,8 +5,10 @@ of the identified vehicle's torque path (:func:`ident.vehicle.torque.torque_path
 the logged rotor speeds where a channel is good, else the PWMs through the
 motor's speed model or the identified rotor map and lag), moved later by the
 gyro's delay behind them (:func:`torque_delay`), plus the body velocity
-``u, v, w`` when every log has velocity and attitude; outputs are the
-next-step rates at 100 Hz. The voltage is not a
+``u, v, w`` when every log has velocity and attitude and the gyro block's
+shape (:mod:`ident.pwa.block_shape`, a rollout's first step only) when every
+log's gyro is faster than the model; outputs are the next-step rates at
+100 Hz. The voltage is not a
 regressor: the rotor map already carries it, and a regressor makes every
 flight at a battery state outside the training range leave the model's
 domain. It enters the verification through the actuator instead
@@ -24,8 +26,9 @@ and 50 steps) is within :data:`SELECTION_TOLERANCE` of the best, and the
 disturbance state is kept only when it scores better.
 
 Every prediction error (:func:`prediction_errors`) is shown next to the
-constant predictor, linear ARX on the same regressors and the physics model of
-the identified vehicle (open loop, and with the same disturbance state), as
+constant predictor, linear ARX on the same measured regressors and the physics
+model of the identified vehicle (open loop, and with the same disturbance
+state), and with a fast gyro the constant predictor at its latest sample, as
 ratios to the constant predictor at 1, 10 and 50 steps, on the held-back logs.
 Outside the pipeline, :func:`rate_vehicle` identifies the vehicle on the logs
 as the pipeline's vehicle step does (``quadid fit pwa``, the benchmarks).
@@ -42,11 +45,13 @@ import numpy as np
 from ident.errors import FitError
 from ident.logs.flightlog import FlightLog
 from ident.metrics import HORIZONS, horizon_table
-from ident.pwa.baselines import ConstantRates, PhysicsRates, fit_arx
+from ident.pwa.baselines import ConstantRates, LatestSample, PhysicsRates, fit_arx
+from ident.pwa.block_shape import add_block_shape, block_shape_names, shape_columns
 from ident.pwa.fit import PWAFit, identify_pwa
 from ident.pwa.model import PWAModel
 from ident.pwa.observer import DISTURBANCE, OBSERVER_WINDOW, HeldDisturbance, disturbance_regressors, has_disturbance
-from ident.pwa.rates import BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
+from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, rate_data,
+                             rate_design)
 from ident.pwa.refine import PhysicalBounds, RefinedRates, mode_physics, refine_modes
 from ident.vehicle.description import VehicleDescription
 from ident.rotor.map import published_map
@@ -137,6 +142,22 @@ class RateDesign:
                           tuple(r for d in parts for r in d.gyro_rate_hz), tuple(x for d in parts for x in d.torque_shifts))
 
     @property
+    def unshaped(self) -> RateDesign:
+        """The rows without the block shape regressors (:mod:`ident.pwa.block_shape`)."""
+        cols = shape_columns(self.regressors)
+        if not cols:
+            return self
+        keep = [i for i in range(len(self.regressors)) if i not in cols]
+        return replace(self, X=self.X[:, keep], regressors=tuple(self.regressors[i] for i in keep))
+
+    def columns(self, names: Sequence[str]) -> np.ndarray:
+        """The regressor columns ``names``, in that order."""
+        missing = [n for n in names if n not in self.regressors]
+        if missing:
+            raise FitError(f"the rate design has no regressors {', '.join(missing)}")
+        return self.X[:, [self.regressors.index(n) for n in names]]
+
+    @property
     def one_step_target(self) -> float:
         """The one-step target ratio: :data:`FAST_GYRO_ONE_STEP_TARGET` when every gyro is logged faster than 1.5 / dt."""
         fast = self.gyro_rate_hz and min(self.gyro_rate_hz) > 1.5 / RATE_DT
@@ -144,13 +165,20 @@ class RateDesign:
 
 
 def regressors_for(logs: Sequence[FlightLog]) -> tuple[str, ...]:
-    """The rate model's regressors for these logs: the body velocity joins when every log has velocity and attitude."""
+    """The rate model's regressors for these logs.
+
+    The body velocity joins when every log has velocity and attitude; the
+    gyro block's shape (:mod:`ident.pwa.block_shape`) when every log's gyro
+    is faster than the model, with the fewest native samples any log has.
+    """
     def has_velocity(log: FlightLog) -> bool:
         return all(log.has(c) for c in ("vel_n", "vel_e", "vel_d")) and (
             all(log.has(c) for c in ("quat_w", "quat_x", "quat_y", "quat_z"))
             or all(log.has(c) for c in ("roll", "pitch", "yaw")))
 
-    return RATE_REGRESSORS + (BODY_VELOCITY if logs and all(has_velocity(g) for g in logs) else ())
+    velocity = BODY_VELOCITY if logs and all(has_velocity(g) for g in logs) else ()
+    shape = min((block_shape_count(g, RATE_DT) for g in logs), default=0)
+    return RATE_REGRESSORS + velocity + block_shape_names(shape)
 
 
 @dataclass(frozen=True)
@@ -333,16 +361,21 @@ def fit_rates(train: RateDesign, validation: RateDesign | None, J: Sequence[floa
         windows.append(None)
     fits: dict[tuple[int, int | None], tuple[PWAFit, RefinedRates]] = {}
     scores: dict[tuple[int, int | None], float] = {}
+    plain = train.unshaped
+    shape = [n for n in train.regressors if n not in plain.regressors]
+    Z = train.columns(shape)
     for k in counts:
         try:
-            clustering = identify_pwa(train.X, train.Y, n_modes=k, regressors=train.regressors,
+            clustering = identify_pwa(plain.X, train.Y, n_modes=k, regressors=plain.regressors,
                                       outputs=RATE_OUTPUTS, dt=RATE_DT, random_state=seed)
         except FitError:
             if modes != "auto":
                 raise
             continue
+        start = (add_block_shape(clustering.model, shape, Z.min(axis=0), Z.max(axis=0)) if shape
+                 else clustering.model)
         for window in windows:
-            refined = refine_modes(clustering.model, train.X, train.Y, train.segment, bounds=bounds,
+            refined = refine_modes(start, train.X, train.Y, train.segment, bounds=bounds,
                                    horizon=HORIZON, stride=options.stride, observer_window=window,
                                    max_nfev=options.max_nfev,
                                    validation=None if validation is None else
@@ -379,15 +412,23 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     equations with ``params`` (the identified vehicle), open loop
     (``physics``) and with the disturbance state the chosen model uses
     (``physics_disturbance``: its observer window, or the default one when the
-    chosen model has none; said in ``physics_disturbance_window``).
+    chosen model has none; said in ``physics_disturbance_window``). These
+    three see the rows without the block shape; when the rows have it, the
+    constant predictor at the latest native gyro sample (``latest_sample``)
+    joins them. Every window of the held-back rows is used (stride 1).
     """
-    regs = train.regressors
+    plain, plain_held = train.unshaped, held.unshaped
+    regs = plain.regressors
     window = fit.selection["observer_window"] or OBSERVER_WINDOW
     with_d = PhysicsRates(params, (*regs, *DISTURBANCE), RATE_DT)
-    X_phys = disturbance_regressors(with_d, held.X, held.Y, held.segment, window)
-    common = {"baseline": "constant", "segments": held.segment, "stride": 5}
-    base = horizon_table({"constant": ConstantRates(regs), "arx": fit_arx(train.X, train.Y, regs, RATE_OUTPUTS, RATE_DT),
-                          "physics": PhysicsRates(params, regs, RATE_DT)}, held.X, held.Y, **common)
+    X_phys = disturbance_regressors(with_d, plain_held.X, held.Y, held.segment, window)
+    common = {"baseline": "constant", "segments": held.segment, "stride": 1}
+    base = horizon_table({"constant": ConstantRates(regs), "arx": fit_arx(plain.X, train.Y, regs, RATE_OUTPUTS, RATE_DT),
+                          "physics": PhysicsRates(params, regs, RATE_DT)}, plain_held.X, held.Y, **common)
+    if held.regressors != regs:
+        base.update(latest_sample=horizon_table({"constant": ConstantRates(held.regressors),
+                                                 "latest_sample": LatestSample(held.regressors)},
+                                                held.X, held.Y, **common)["latest_sample"])
     physics_d = horizon_table({"constant": ConstantRates(with_d.regressors), "physics_disturbance": HeldDisturbance(with_d)},
                               X_phys, held.Y, **common)
     ours = horizon_table({"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor},
@@ -406,12 +447,14 @@ def physics_summary(fit: RateFit) -> list[dict[str, Any]]:
 
 
 def model_regressors(model: PWAModel, data: RateDesign, window: int | None) -> np.ndarray:
-    """The regressor matrix of ``model`` on ``data``: with the estimated disturbance columns when it has them."""
+    """The regressor matrix of ``model`` on ``data`` (its columns, by name): with the estimated disturbance
+    columns when it has them."""
+    X = data.columns([r for r in model.regressors if r not in DISTURBANCE])
     if not has_disturbance(model):
-        return data.X
+        return X
     if window is None:
         raise FitError("the model has a disturbance state but no observer window was given")
-    return disturbance_regressors(model, data.X, data.Y, data.segment, window)
+    return disturbance_regressors(model, X, data.Y, data.segment, window)
 
 
 def held_back_conformance(model: PWAModel, train: RateDesign, held: RateDesign, window: int | None,

@@ -57,6 +57,7 @@ from ident.modelio import file_sha256, load_model, make_provenance, package_vers
 from ident.vehicle.description import VehicleDescription, load_vehicle
 from ident.vehicle.quadrotor import QuadrotorParams
 from ident.logs.flightlog import FlightLog
+from ident.pwa.block_shape import shape_columns, without_block_shape
 from ident.pwa.plot import plot_pwa_fit
 from ident.rotor.estimate import Estimate, pool
 from ident.rotor.map import published_map
@@ -336,7 +337,7 @@ class _Pipeline:
                                          "refinement": options.to_dict(), "reference_J": list(J)}))
             held, X_held = (val, fit.refined.X_val) if val is not None else (train, fit.refined.X)
             errors = rates.prediction_errors(fit, train, held, X_held, params)
-            plot_pwa_fit(fit.clustering, train.X, train.Y, folder / "pwa-fit.png")
+            plot_pwa_fit(fit.clustering, train.unshaped.X, train.Y, folder / "pwa-fit.png")
             plot_prediction_errors(errors, folder / "prediction-errors.png")
             logs_used = [d for d in (train, val) if d is not None]
             sources = {src: {"torques": ts, "note": note} for d in logs_used
@@ -354,6 +355,7 @@ class _Pipeline:
                 "torque_delay_s": delay, "torque_delay_from": delay_from,
                 "torque_shift_s": float(np.median(train.torque_shifts)),
                 "residual_bound": [m.residual_bound.tolist() for m in model.modes], "vbat_range": vrange,
+                "block_shape": [model.regressors[i] for i in shape_columns(model.regressors)],
             }
 
         step = self._step("rates", {"modes": self.opts.modes, "seed": self.opts.seed, "options": options.to_dict(),
@@ -365,7 +367,8 @@ class _Pipeline:
         return step, {"train": train, "validation": val}
 
     def conformance(self, rates_step: StepResult, data: dict) -> StepResult:
-        model = load_model(rates_step.folder / "pwa-rates.json")
+        # what the verification runs: the model after a rollout's first step, without the gyro block's shape
+        model = without_block_shape(load_model(rates_step.folder / "pwa-rates.json"))
         window = rates_step.result["mode_selection"]["observer_window"]
         parts = {k: d for k, d in data.items() if d is not None}
 
@@ -381,7 +384,10 @@ class _Pipeline:
             save_model(result.model, folder / "pwa-refined.json",
                        self._provenance(list(self.opts.logs) + list(self.opts.validate),
                                         {"step": "conformance", "horizon": CONFORMANCE_HORIZON}))
-            return {**result.to_dict(), **doc, "model": "pwa-refined.json", "vbat_range": list(rows.vbat_range)}
+            return {**result.to_dict(), **doc, "model": "pwa-refined.json", "vbat_range": list(rows.vbat_range),
+                    "model_note": "the rates step's model without its gyro block shape (the first step's only: "
+                                  "ident.pwa.block_shape), as every step after a rollout's first"
+                    if shape_columns(rates_step.result["regressors"]) else "the rates step's model"}
 
         return self._step("conformance", {"horizon": CONFORMANCE_HORIZON},
                           {"rates": rates_step.key}, work)
@@ -634,6 +640,10 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                  + f"Baselines: the physics model is the identified vehicle's, open loop (physics) and with the same "
                    f"disturbance state over {r['errors']['physics_disturbance_window']} samples "
                    f"(physics_disturbance). "
+                 + (f"The gyro is faster than the model: the deviations of its latest native samples from each "
+                    f"block mean ({', '.join(r['block_shape'])}) enter the first predicted step only, and "
+                    f"latest_sample is the constant predictor at the latest native sample; the conformance and "
+                    f"the verification use the model without them. " if r.get("block_shape") else "")
                  + " ".join(f"{h} step(s): {t['ratio']:.3g} x the constant predictor ({'met' if t['met'] else 'NOT met'}, "
                             f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items()),
          "tables": [{"header": ["model"] + [f"{h}-step error [rad/s]" for h in r["errors"]["horizons"]]
@@ -649,7 +659,8 @@ def _report(doc: dict[str, Any], out: Path) -> None:
          "images": [{"src": f"rates/{r['plot']}", "alt": "PWA regions and fit"},
                     {"src": f"rates/{r['errors_plot']}", "alt": "prediction error vs horizon, ratio to the constant predictor"}]},
         {"title": "Conformance",
-         "text": f"{c['windows']} windows of {c['horizon']} samples replayed through the model's reachability "
+         "text": (f"Model: {c['model_note']}. " if c.get("model_note") else "")
+                 + f"{c['windows']} windows of {c['horizon']} samples replayed through the model's reachability "
                  f"analysis from their measured initial states, with the measured torques: {c['samples']} samples "
                  f"checked, {c['unchecked']} not checkable (the replay left the model's domain; coverage "
                  f"{100 * c['coverage']:.0f} %). Worst margin {_num(c['worst_margin_before'])} rad/s before and "
