@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 
 from ident.errors import FitError, IdentError
 from ident.metrics import residual_bounds
+from ident.pwa.block_shape import block_shape_names
 from ident.pwa.model import PWAMode, PWAModel, simulation_inputs
 from ident.pwa.observer import DISTURBANCE
 from ident.vehicle.quadrotor import QuadrotorParams
@@ -87,7 +88,7 @@ class LatestSample:
     def __init__(self, regressors: Sequence[str]) -> None:
         self.regressors = tuple(regressors)
         self._rates = _columns(self.regressors, _RATES)
-        self._latest = _columns(self.regressors, [f"{a}_b0" for a in _RATES])
+        self._latest = _columns(self.regressors, block_shape_names(1))
 
     def predict(self, phi: ArrayLike) -> np.ndarray:
         """The latest sample of each regressor row."""

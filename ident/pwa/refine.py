@@ -127,7 +127,7 @@ class _Layout:
         self.n_reg = len(regs)
 
     def theta(self, a: np.ndarray, b: np.ndarray, c: np.ndarray, E: np.ndarray,
-              S: Sequence[np.ndarray] = ((), (), ())) -> np.ndarray:
+              S: Sequence[np.ndarray] | None = None) -> np.ndarray:
         """``(n_reg + 1, 3)`` theta of one mode: rate coefficients ``a``, own torque gains ``b``, constants
         ``c``, the other regressors' coefficients ``E`` (3, n_others) and each axis's coefficients of its own
         block shape ``S`` (zero when not given)."""
@@ -136,7 +136,8 @@ class _Layout:
             th[self.rates[o], o] = a[o]
             th[self.torques[o], o] = b[o]
             th[self.others, o] = E[o]
-            th[self.shape[o][:len(S[o])], o] = S[o]
+            if S is not None:
+                th[self.shape[o], o] = S[o]
         th[-1] = c
         return th
 
@@ -373,12 +374,15 @@ def refine_modes(
         """``(K, N, 3)`` the exogenous part of every mode on every row."""
         return np.stack([b * T + Xo @ E.T + c for _, b, c, E in params])
 
+    def one_step(params, g: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` every row's one-step prediction without the disturbance and the block shape."""
+        A = np.stack([p[0] for p in params])
+        return A[labels] * W + g[labels, np.arange(X.shape[0])]
+
     def disturbance(params, g: np.ndarray) -> np.ndarray:
         if observer_window is None:
             return np.zeros((X.shape[0], 3))
-        A = np.stack([p[0] for p in params])
-        one_step = A[labels] * W + g[labels, np.arange(X.shape[0])]
-        return windowed_past_mean(Y - one_step, seg, observer_window)
+        return windowed_past_mean(Y - one_step(params, g), seg, observer_window)
 
     def rollout(x: np.ndarray) -> np.ndarray:
         params = unpack(x)
@@ -405,8 +409,7 @@ def refine_modes(
     params = unpack(sol.x)
     if any(lay.shape):
         g = drive(params)
-        A = np.stack([p[0] for p in params])
-        residual = Y - (A[labels] * W + g[labels, np.arange(X.shape[0])] + disturbance(params, g))
+        residual = Y - one_step(params, g) - disturbance(params, g)
         params = [(*p, _shape_gains(residual[labels == i], X[labels == i], lay.shape)) for i, p in enumerate(params)]
     thetas = [lay.theta(*p) for p in params]
     refined = replace(model, modes=tuple(replace(m, theta=th) for m, th in zip(model.modes, thetas)))
