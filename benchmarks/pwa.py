@@ -18,8 +18,9 @@ is misplaced by any classifier consistent with the training data often enough
 to cost several points at N = 1,000). Summaries give the worst and median
 gaps. Then the rate dynamics (``--rates-only`` for just these): the pipeline's rate model on
 held-back flights next to the constant predictor, linear ARX and the physics model of the vehicle
-identified on the training flights (open loop, and with the disturbance state), at 1, 10 and 50
-steps, on the simulated sample logs and (with ``../shared/data``) leave-one-out over the jana
+identified on the training flights (open loop, and with the disturbance state) and, for the 500 Hz
+logs, the constant predictor at the latest gyro sample, at 1, 10 and 50 steps (every window of the
+held-back flights), on the simulated sample logs and (with ``../shared/data``) leave-one-out over the jana
 flights with working rotor speeds, and on the three whose rotor speeds are broken.
 Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real] [--pick-place-only] [--rates-only]
 [--thorough] [--torque-delay SECONDS]``.
