@@ -14,7 +14,9 @@ from ident.pwa.block_shape import (ShapeAtStart, add_block_shape, block_shape_na
                                    without_block_shape)
 from ident.pwa.examples import fast_gyro_rate_flights
 from ident.pwa.model import PWAMode, PWAModel
-from ident.pwa.rates import RATE_OUTPUTS, RATE_REGRESSORS, nominal_vehicle, rate_frame
+from ident.logs.flightlog import FlightLog
+from ident.pwa.rates import (RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, native_samples, nominal_vehicle,
+                             rate_frame)
 from ident.vehicle.sim import CF21_NOMINAL
 from quadid.pipeline import rates
 
@@ -44,6 +46,26 @@ def test_a_500_hz_log_gets_the_latest_native_samples_as_deviations_from_the_bloc
         for j in range(4):
             assert frame["p"].iloc[k] + frame[f"p_b{j}"].iloc[k] == pytest.approx(block[-1 - j], abs=1e-12)
     assert rates.regressors_for([log])[-12:] == SHAPE
+
+
+def test_a_log_without_a_gyro_or_without_any_torque_input_gets_no_block_shape(repo_root):
+    path = repo_root / "logs" / "cf21-chirp.usd"
+    if not path.exists():
+        pytest.skip("sample logs not generated (python logs/make_samples.py)")
+    log = read_log(path)
+    (stream,) = log.streams.values()
+
+    def only(names: tuple[str, ...]) -> FlightLog:
+        columns = tuple(c for c in stream.columns if c.name in names)
+        return replace(log, streams={stream.name: replace(stream, columns=columns,
+                                                          values={c.name: stream.values[c.name] for c in columns})})
+
+    attitude = only(("acc_x", "acc_y", "acc_z", "roll", "pitch", "yaw"))  # no gyro, motor or voltage: no rate rows
+    assert native_samples(attitude) == 1 and block_shape_count(attitude) == 0
+    assert rates.regressors_for([attitude, log]) == RATE_REGRESSORS
+    motors = only(("pwm_1", "pwm_2", "pwm_3", "pwm_4"))  # fast motors, no gyro
+    assert native_samples(motors) == 5 and block_shape_count(motors) == 0
+    assert block_shape_count(only(("gyro_x", "gyro_y", "gyro_z"))) == 4
 
 
 def test_the_shape_enters_the_first_step_only_and_the_verification_model_drops_it():

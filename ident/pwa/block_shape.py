@@ -10,15 +10,14 @@ shape regressors ``p_b0 .. p_b{m-1}`` (``q_b..``, ``r_b..`` alike) are the
 deviations of the ``m`` latest native samples from the block mean, ``b0``
 the latest (the oldest is left out: the deviations sum to zero).
 
-They are zero-mean and carry nothing beyond the step they are measured at,
-so a rollout uses them at its first step only (:class:`ShapeAtStart`, the
-state a simulation reaches has no native samples), and the model the
-verification and the conformance replay use is the model without them
+They are zero-mean and exist only where native samples were measured, so a
+rollout uses them at its first step only (:class:`ShapeAtStart`: the state
+a simulation reaches has no native samples), and the model the verification
+and the conformance replay use is the model without them
 (:func:`without_block_shape`: what every step after a rollout's first is).
 On the jana flights, fitted on three flights and held back on the fourth,
-they take the chosen model's one-step error from 0.78-0.85x to about
-0.5-0.7x the constant predictor's and move 10 and 50 steps by less than
-0.01.
+they take the chosen model's one-step error from 0.69-0.85x to 0.49-0.70x
+the constant predictor's and move 10 and 50 steps by at most 0.011 (down).
 """
 
 from __future__ import annotations
@@ -117,7 +116,7 @@ class ShapeAtStart:
     is the model's.
     """
 
-    def __init__(self, model) -> None:
+    def __init__(self, model: PWAModel) -> None:
         self._cols = shape_columns(model.regressors)
         if not self._cols:
             raise IdentError("the model has no block shape regressors")

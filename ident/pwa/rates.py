@@ -183,8 +183,13 @@ def _ending_blocks(values: np.ndarray, sub: int, n: int, fill: bool | None = Non
 
 
 def native_samples(log: FlightLog, dt: float = RATE_DT) -> int:
-    """Native samples per model step of ``log``'s torque inputs (at most :data:`MAX_RATE_HZ`), at least 1."""
+    """Native samples per model step of ``log``'s torque inputs (at most :data:`MAX_RATE_HZ`), at least 1.
+
+    1 for a log without any (it has no rate rows: :func:`rate_frame` says why).
+    """
     inputs = [c for c in (*TORQUE_COLUMNS, *ROTOR_SPEEDS, "vbat") if log.has(c)]
+    if not inputs:
+        return 1
     native = min(MAX_RATE_HZ, max(log.find(c).rate_hz for c in inputs))
     return max(1, int(round(native * dt)))
 
