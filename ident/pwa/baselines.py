@@ -68,13 +68,13 @@ class ConstantRates:
         return np.atleast_2d(np.asarray(phi, dtype=float))[:, self._rates]
 
     def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray:
-        """``(B, T, 3)``: the initial rates repeated over the ``T`` predicted steps."""
+        """``(B, T, 3)``: the initial rates (``predict`` of the start) repeated over the ``T`` predicted steps."""
         P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
-        Y = np.repeat(P0[:, None, self._rates], R.shape[1] + 1, axis=1)
+        Y = np.repeat(self.predict(P0)[:, None], R.shape[1] + 1, axis=1)
         return Y[0] if single else Y
 
 
-class LatestSample:
+class LatestSample(ConstantRates):
     """The constant predictor at the latest native gyro sample: every future rate equals it.
 
     Of rows with the block shape regressors (:mod:`ident.pwa.block_shape`):
@@ -83,23 +83,14 @@ class LatestSample:
     with the vibration the mean averages out.
     """
 
-    outputs: tuple[str, ...] = _RATES
-
     def __init__(self, regressors: Sequence[str]) -> None:
-        self.regressors = tuple(regressors)
-        self._rates = _columns(self.regressors, _RATES)
+        super().__init__(regressors)
         self._latest = _columns(self.regressors, block_shape_names(1))
 
     def predict(self, phi: ArrayLike) -> np.ndarray:
         """The latest sample of each regressor row."""
         P = np.atleast_2d(np.asarray(phi, dtype=float))
         return P[:, self._rates] + P[:, self._latest]
-
-    def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray:
-        """``(B, T, 3)``: the latest sample at the start repeated over the ``T`` predicted steps."""
-        P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
-        Y = np.repeat(self.predict(P0)[:, None], R.shape[1] + 1, axis=1)
-        return Y[0] if single else Y
 
 
 def fit_arx(X: ArrayLike, Y: ArrayLike, regressors: Sequence[str], outputs: Sequence[str] = _RATES,

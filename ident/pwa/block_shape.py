@@ -44,6 +44,18 @@ def block_shape_names(count: int) -> tuple[str, ...]:
     return tuple(f"{axis}_b{j}" for axis in _RATES for j in range(count))
 
 
+def block_shape(blocks: ArrayLike, count: int) -> np.ndarray:
+    """``(n, 3 * count)`` the block shape columns, in :func:`block_shape_names` order, of ``(n, m, 3)`` blocks.
+
+    Each block holds the ``m`` native samples (oldest first) of ``p, q, r``
+    up to a row's instant; the columns are the ``count`` latest samples'
+    deviations from the block's mean, the latest first.
+    """
+    B = np.asarray(blocks, dtype=float)
+    deviation = B[:, ::-1][:, :count] - B.mean(axis=1)[:, None, :]  # (n, count, 3)
+    return deviation.transpose(0, 2, 1).reshape(B.shape[0], 3 * count)
+
+
 def block_shape_axis(name: str) -> int | None:
     """The rate axis (0, 1, 2 for ``p, q, r``) of a block shape regressor's name, ``None`` for any other name."""
     m = _NAME.match(name)

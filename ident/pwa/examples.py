@@ -271,7 +271,7 @@ def fast_gyro_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: flo
         Regressors ``(p, q, r, tau_phi, tau_theta, tau_psi, p_b0, ..., r_b{m-1})``,
         next-step rates (block means) and the flight index.
     """
-    from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES
+    from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES, block_shape
 
     inertia = np.asarray(J, dtype=float).reshape(3)
     rng = np.random.default_rng(seed)
@@ -302,7 +302,7 @@ def fast_gyro_rate_flights(n: int = 3000, n_seg: int = 3, seed: int = 0, dt: flo
         ends = np.arange(1, per + 2) * sub  # block k ends at native sample ends[k]
         blocks = np.stack([gyro[e - sub + 1:e + 1] for e in ends])  # (rows, sub, 3)
         rates = blocks.mean(axis=1)
-        shape = (blocks[:, ::-1][:, :count] - rates[:, None]).transpose(0, 2, 1).reshape(len(ends), 3 * count)
+        shape = block_shape(blocks, count)
         half = (sub - 1) // 2
         torques = np.stack([applied[e - half:e - half + sub].mean(axis=0) for e in ends])
         torques += torque_noise * rng.standard_normal(torques.shape)

@@ -65,7 +65,7 @@ import pandas as pd
 
 from ident.errors import FitError
 from ident.logs.flightlog import FlightLog
-from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES, block_shape_names
+from ident.pwa.block_shape import BLOCK_SHAPE_SAMPLES, block_shape, block_shape_names
 from ident.pwa.model import parse_regressor_name
 from ident.rotor.map import published_map
 from ident.vehicle.description import VehicleDescription
@@ -281,8 +281,7 @@ def rate_frame(
     })
     count = block_shape_count(log, dt)
     if count:
-        deviation = gyro[:, ::-1][:, :count] - rates[:, None, :]  # (n, count, 3), the latest sample first
-        out[list(block_shape_names(count))] = deviation.transpose(0, 2, 1).reshape(n, 3 * count)
+        out[list(block_shape_names(count))] = block_shape(gyro, count)
     velocity = body_velocity(frame.iloc[take])
     if velocity is not None:
         out[list(BODY_VELOCITY)] = velocity
