@@ -21,7 +21,10 @@ held-back flights next to the constant predictor, linear ARX and the physics mod
 identified on the training flights (open loop, and with the disturbance state) and, for the 500 Hz
 logs, the constant predictor at the latest gyro sample, at 1, 10 and 50 steps (every window of the
 held-back flights), on the simulated sample logs and (with ``../shared/data``) leave-one-out over the jana
-flights with working rotor speeds, and on the three whose rotor speeds are broken.
+flights with working rotor speeds, and on the three whose motor 1 rotor speed drops out (jana24, 27, 30):
+with the torque path's torques (the three working rotor speeds, motor 1 from its PWM through the speed
+model) and with every torque from the PWMs (as a log without rotor speeds has them); each of the three
+also alone.
 Run: ``python -m benchmarks.pwa [--quick] [--skip-auto] [--no-real] [--pick-place-only] [--rates-only]
 [--thorough] [--torque-delay SECONDS]``.
 """
@@ -35,7 +38,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ident.metrics import fit_percent
+from ident.metrics import fit_percent, horizon_table
+from ident.pwa.baselines import ConstantRates
 from ident.pwa.examples import Example, match_modes, parameter_error, shared_parameters, three_mode
 from ident.pwa.fit import identify_pwa
 from ident.pwa.regions import fit_scores
@@ -221,8 +225,16 @@ def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, tho
     t0 = time.process_time()
     fit = rates.fit_rates(train, None, vehicle.J, options=options)
     fit_s = time.process_time() - t0
-    X_held = rates.model_regressors(fit.model, held, fit.selection["observer_window"])
+    window = fit.selection["observer_window"]
+    X_held = rates.model_regressors(fit.model, held, window)
     errors = rates.prediction_errors(fit, train, held, X_held, vehicle.params)
+    if len(held_logs) > 1:
+        errors["per_flight"] = {
+            Path(d.sources[0]).name: horizon_table(
+                {"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor},
+                rates.model_regressors(fit.model, d, window), d.Y, baseline="constant", segments=d.segment,
+            )["quadid"]["ratio_to_constant"]
+            for d in designs[len(train_logs):]}
     print(f"\nrate dynamics, {label}: train {', '.join(p.name for p in train_logs)} ({len(train.X)} rows), "
           f"held back {', '.join(p.name for p in held_logs)} ({len(held.X)} rows); torques "
           + ", ".join(f"{Path(s).name} {t}" for s, t in zip(train.sources + held.sources,
@@ -240,6 +252,9 @@ def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, tho
         rms = " | ".join(", ".join(f"{x:.2f}" for x in row) for row in e["rms_ratio_to_constant"])
         print(f"  {name:<20}" + "".join(f"{x:>8.4f}" for x in e["omega_error"])
               + "".join(f"{x:>7.3f}" for x in e["ratio_to_constant"]) + f"   {rms}", flush=True)
+    if "per_flight" in errors:
+        print("  quadid / constant at 1, 10, 50 steps per held-back flight: " + "; ".join(
+            f"{n} {', '.join(f'{x:.3f}' for x in r)}" for n, r in errors["per_flight"].items()))
     return errors
 
 
@@ -259,10 +274,15 @@ def _rates(args: argparse.Namespace) -> None:
         errors = _rate_rows("real jana CF2.1 (leave one out)", [p for p in good if p != held], [held],
                             thorough=args.thorough, description=jana, torque_delay=args.torque_delay)
         summary.append((held.name, {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
-    # the later flights' rotor speeds are broken: every log's torques from the PWMs
-    errors = _rate_rows("real jana CF2.1, torques from the PWMs", good, [usd / n for n in ("jana24", "jana27", "jana30")],
-                        thorough=args.thorough, torques="pwm", description=jana, torque_delay=args.torque_delay)
-    summary.append(("jana24+27+30 (PWM)", {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
+    # on the later flights motor 1's rotor speed drops out: the torque path takes its PWM through the speed model
+    # there; then every log's torques from the PWMs, as a log without rotor speeds has them
+    later = [usd / n for n in ("jana24", "jana27", "jana30")]
+    for label, torques, name in (("rotor speeds, motor 1 from its PWM", "auto", "jana24+27+30"),
+                                 ("torques from the PWMs", "pwm", "jana24+27+30 (PWM)")):
+        errors = _rate_rows(f"real jana CF2.1, {label}", good, later, thorough=args.thorough, torques=torques,
+                            description=jana, torque_delay=args.torque_delay)
+        summary.append((name, {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
+        summary.extend((f"  {n}", {"quadid": r}) for n, r in errors["per_flight"].items())
     print("\n  summary, held-back jana flight: error / constant at 1, 10, 50 steps")
     for name, table in summary:
         print(f"  {name}: " + "; ".join(f"{m} {', '.join(f'{x:.3f}' for x in r)}" for m, r in table.items()

@@ -122,3 +122,21 @@ def test_conformance_covers_the_held_back_jana_flight(jana):
     assert left_out == np.unique(held.segment).size
     assert result.samples + result.unchecked + left_out == held.X.shape[0]
     assert result.coverage >= 0.95 and result.inside_fraction >= 0.95, result.to_dict()
+
+
+def test_a_flight_with_a_dropped_rotor_speed_is_predicted_from_the_working_ones(shared_data, jana):
+    train, _, fit, v = jana
+    log = read_log(shared_data / "flights" / "usd" / "jana24")
+    window = fit.selection["observer_window"]
+
+    def ratios(torques: str) -> np.ndarray:
+        d = rates.design([log], v.description, 20, train.regressors, torques, v.torque_delay)
+        errors = rates.prediction_errors(fit, train, d, rates.model_regressors(fit.model, d, window), v.params)
+        return np.array(errors["models"]["quadid"]["ratio_to_constant"])
+
+    # rpm.m1 drops out on jana24: the torque path keeps motors 2-4 measured and takes motor 1 from its PWM
+    # (here 0.54 / 0.61 / 1.00 at 1 / 10 / 50 steps); every torque from the PWMs loses at every horizon
+    # (0.66 / 0.77 / 1.33): the measured rotor speeds carry what the motor model does not
+    mixed, pwm = ratios("auto"), ratios("pwm")
+    assert mixed[0] < 0.6 and mixed[1] < 0.7 and mixed[2] < 1.1
+    assert np.all(mixed < pwm - 0.1)
