@@ -28,9 +28,9 @@ model (:func:`ident.rotor.speed.fit_speed_model`: lag, dead time, rms residual, 
 explained; median over the motors); how well the yaw attitude PID's D term (``0.35 * -dyaw/dt``, from the
 logged yaw estimate) explains the high-passed (> 30 Hz) yaw differential of the PWM (correlation, counts per
 deg/s); the rate tracking (rms of rate reference minus true rate; the real logs carry no rate set point);
-the gyro's rms in the bands 5-20, 20-80 and 120-250 Hz; and the roll and pitch torque from the rotor speeds
-(``K_F omega^2`` through the X frame's arms) at 0.1-1 Hz, the slow torque that the controller holds against
-outside moments.
+the gyro's rms in the bands 5-20, 20-80 and 120-250 Hz; and the roll, pitch and yaw torque from the rotor
+speeds (``K_F omega^2`` through the X frame's arms, and times Foerster's reaction torque per thrust) at
+0.1-1 Hz, the slow torque that the controller holds against outside moments.
 
 ``--rates``: the rate models of :func:`benchmarks.pwa._rate_rows` (constant predictor, ARX, physics, physics
 with the disturbance state, latest gyro sample, quadid) on the real jana05 held back (trained on jana00, jana02,
@@ -92,6 +92,8 @@ INITIAL_SOC = 0.92
 #: Thrust coefficient [N s^2/rad^2] that turns both logs' rotor speeds into the torque statistic (the jana
 #: vehicle's identified 1.99e-8, rounded), with the firmware's arm.
 K_F, ARM = 2.0e-8, 0.046
+#: Reaction torque per thrust [m] (Foerster's 0.005964552) for the yaw torque from the rotor speeds.
+YAW_K = 0.005964552
 
 
 def jana_vehicle(noise_model: bool = True) -> Vehicle:
@@ -161,7 +163,8 @@ def flight_statistics(path: Path, skip_s: float = 0.0) -> dict[str, Any]:
         lag_s, dead_s, rms, r2 = np.median(np.array(fits), axis=0)
         F = K_F * np.column_stack([np.asarray(s[f"omega_{i}"], dtype=float) for i in range(1, 5)])[rows] ** 2
         half = ARM / np.sqrt(2.0)  # X frame: M1 front-right, M2 back-right, M3 back-left, M4 front-left
-        torque = half * np.column_stack([F[:, 2] + F[:, 3] - F[:, 0] - F[:, 1], F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]])
+        torque = np.column_stack([half * (F[:, 2] + F[:, 3] - F[:, 0] - F[:, 1]), half * (F[:, 0] + F[:, 3] - F[:, 1] - F[:, 2]),
+                                  YAW_K * (F[:, 0] + F[:, 2] - F[:, 1] - F[:, 3])])
         out.update({"rotor_lag_ms": 1e3 * lag_s, "rotor_dead_ms": 1e3 * dead_s, "rotor_rms_rad_s": rms, "rotor_r2": r2,
                     "omega_mean_rad_s": float(np.mean([np.mean(s[f"omega_{i}"][rows]) for i in range(1, 5)])),
                     "slow_torque_rms_unm": (1e6 * _band_rms(torque, fs, ((0.1, 1.0),), 4096)[0]).tolist()})
@@ -215,6 +218,7 @@ ROWS = (
     ("gyro p 120-250 Hz rms [deg/s]", lambda s: s["gyro_band_rms_dps"][2][0], "{:.2f}"),
     ("roll torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None])[0], "{:.1f}"),
     ("pitch torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None, None])[1], "{:.1f}"),
+    ("yaw torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None] * 3)[2], "{:.1f}"),
 )
 
 

@@ -60,7 +60,7 @@ def test_the_jana_noise_model_makes_the_simulated_spin_flight_as_the_real_jana05
     stats = {noise_model: simulate("jana05", {"controller": "firmware-pid", "noise_model": noise_model}, tmp_path)[0]
              for noise_model in (True, False)}
     bands = np.array(real["gyro_band_rms_dps"])[:, :2]  # roll and pitch at 5-20, 20-80, 120-250 Hz
-    slow = np.array(real["slow_torque_rms_unm"])  # roll and pitch torque from the rotor speeds at 0.1-1 Hz
+    slow = np.array(real["slow_torque_rms_unm"])  # roll, pitch and yaw torque from the rotor speeds at 0.1-1 Hz
     ratio = np.array(stats[True]["gyro_band_rms_dps"])[:, :2] / bands
     assert np.all((ratio > 0.6) & (ratio < 1.6)), ratio
     assert np.all((np.array(stats[True]["slow_torque_rms_unm"]) / slow > 0.6)

@@ -396,7 +396,7 @@ JANA_MOTOR = MotorParams(time_constant=0.075, dead_time=0.004)
 JANA_MASS = 0.0347
 JANA_DISTURBANCES = Disturbances(
     aero_moment_coeff=7e-4,
-    moment_noise=(MomentNoise((45e-6, 20e-6, 0.0), 0.5), MomentNoise((14e-6, 10e-6, 0.0), 0.005)))
+    moment_noise=(MomentNoise((45e-6, 20e-6, 13.5e-6), 0.5), MomentNoise((14e-6, 10e-6, 0.0), 0.005)))
 """Outside moments of the jana flights.
 
 * The velocity-proportional moment makes the firmware-flown figure eight of
@@ -404,18 +404,19 @@ JANA_DISTURBANCES = Disturbances(
   (1580 vs 1760 counts rms; 0 gives 510).
 * The random moments are fitted to the real jana05, a hover that yaws at
   -135 deg/s, where no velocity moment acts (``benchmarks.sim_vs_real``). The
-  slow one (0.5 s) gives the roll and pitch torque from the rotor speeds 33 and
-  15 uN m rms at 0.1-1 Hz (real 34 and 15; without it, 2.7 and 3.3): a moment
-  the controller answers and that accelerates nothing. The fast one (5 ms,
+  slow one (0.5 s) gives the roll, pitch and yaw torque from the rotor speeds
+  33, 15 and 17 uN m rms at 0.1-1 Hz (real 34, 15 and 17; without it, 2.7, 3.3
+  and 2.4): a moment the controller answers and that accelerates nothing. The fast one (5 ms,
   turbulence and the rotors' unsteadiness) gives the gyro its 5-20 Hz band of
   2.4 and 1.8 deg/s rms on roll and pitch (real 2.1 and 1.6; without it, 0.9
   and 0.8).
 * With them (and :data:`JANA_SENSORS`) the held-back spin flight of
   ``benchmarks.sim_vs_real --rates`` has the real jana05's constant-predictor
-  errors (0.031, 0.125, 0.201 rad/s at 1, 10, 50 steps against the real 0.032,
+  errors (0.031, 0.129, 0.210 rad/s at 1, 10, 50 steps against the real 0.032,
   0.115, 0.217; without them 0.014, 0.068, 0.160), and quadid's model trained
   on simulated figure eights does on it what it does on the real one (0.66,
-  0.62, 1.02 x constant against 0.67, 0.67, 1.09; without them 1.72, 2.88, 4.92).
+  0.68, 1.09 x constant against 0.67, 0.67, 1.09; without them 1.72, 2.88, 4.92;
+  without the slow yaw moment 0.66, 0.62, 1.02).
 """
 #: Sensors of the jana flights: the frame's vibration on the gyro (roll and pitch more than yaw) and the
 #: firmware's 80 Hz gyro low-pass, fitted to the real jana05's gyro above 20 Hz (20-80 and 120-250 Hz: 0.84 and
