@@ -29,8 +29,8 @@ explained; median over the motors); how well the yaw attitude PID's D term (``0.
 logged yaw estimate) explains the high-passed (> 30 Hz) yaw differential of the PWM (correlation, counts per
 deg/s); the rate tracking (rms of rate reference minus true rate; the real logs carry no rate set point);
 the gyro's rms in the bands 5-20, 20-80 and 120-250 Hz; and the roll, pitch and yaw torque from the rotor
-speeds (``K_F omega^2`` through the X frame's arms, and times Foerster's reaction torque per thrust) at
-0.1-1 Hz, the slow torque that the controller holds against outside moments.
+speeds (``K_F omega^2`` through the X frame's arms, and for yaw times Foerster's reaction torque per
+thrust) at 0.1-1 Hz, the slow torque that the controller holds against outside moments.
 
 ``--rates``: the rate models of :func:`benchmarks.pwa._rate_rows` (constant predictor, ARX, physics, physics
 with the disturbance state, latest gyro sample, quadid) on the real jana05 held back (trained on jana00, jana02,
