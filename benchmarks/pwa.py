@@ -38,8 +38,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ident.metrics import fit_percent, horizon_table
-from ident.pwa.baselines import ConstantRates
+from ident.metrics import fit_percent
 from ident.pwa.examples import Example, match_modes, parameter_error, shared_parameters, three_mode
 from ident.pwa.fit import identify_pwa
 from ident.pwa.regions import fit_scores
@@ -225,16 +224,8 @@ def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, tho
     t0 = time.process_time()
     fit = rates.fit_rates(train, None, vehicle.J, options=options)
     fit_s = time.process_time() - t0
-    window = fit.selection["observer_window"]
-    X_held = rates.model_regressors(fit.model, held, window)
+    X_held = rates.model_regressors(fit.model, held, fit.selection["observer_window"])
     errors = rates.prediction_errors(fit, train, held, X_held, vehicle.params)
-    if len(held_logs) > 1:
-        errors["per_flight"] = {
-            Path(d.sources[0]).name: horizon_table(
-                {"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor},
-                rates.model_regressors(fit.model, d, window), d.Y, baseline="constant", segments=d.segment,
-            )["quadid"]["ratio_to_constant"]
-            for d in designs[len(train_logs):]}
     print(f"\nrate dynamics, {label}: train {', '.join(p.name for p in train_logs)} ({len(train.X)} rows), "
           f"held back {', '.join(p.name for p in held_logs)} ({len(held.X)} rows); torques "
           + ", ".join(f"{Path(s).name} {t}" for s, t in zip(train.sources + held.sources,
@@ -252,9 +243,10 @@ def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, tho
         rms = " | ".join(", ".join(f"{x:.2f}" for x in row) for row in e["rms_ratio_to_constant"])
         print(f"  {name:<20}" + "".join(f"{x:>8.4f}" for x in e["omega_error"])
               + "".join(f"{x:>7.3f}" for x in e["ratio_to_constant"]) + f"   {rms}", flush=True)
-    if "per_flight" in errors:
+    if len(errors["per_flight"]) > 1:
         print("  quadid / constant at 1, 10, 50 steps per held-back flight: " + "; ".join(
-            f"{n} {', '.join(f'{x:.3f}' for x in r)}" for n, r in errors["per_flight"].items()))
+            f"{Path(n).name} {', '.join(f'{x:.3f}' for x in e['ratio_to_constant'])}"
+            for n, e in errors["per_flight"].items()))
     return errors
 
 
@@ -282,7 +274,7 @@ def _rates(args: argparse.Namespace) -> None:
         errors = _rate_rows(f"real jana CF2.1, {label}", good, later, thorough=args.thorough, torques=torques,
                             description=jana, torque_delay=args.torque_delay)
         summary.append((name, {k: v["ratio_to_constant"] for k, v in errors["models"].items()}))
-        summary.extend((f"  {n}", {"quadid": r}) for n, r in errors["per_flight"].items())
+        summary.extend((f"  {Path(n).name}", {"quadid": e["ratio_to_constant"]}) for n, e in errors["per_flight"].items())
     print("\n  summary, held-back jana flight: error / constant at 1, 10, 50 steps")
     for name, table in summary:
         print(f"  {name}: " + "; ".join(f"{m} {', '.join(f'{x:.3f}' for x in r)}" for m, r in table.items()

@@ -128,7 +128,10 @@ def test_rate_model_beats_the_baselines_and_conforms(doc: dict) -> None:
     # better than "the rates stay constant" at every horizon, and than the physics model (the linearised
     # hover model with the identified inertias plus the gyroscopic coupling)
     assert np.all(models["quadid"] < 1.0) and np.all(models["quadid"] < models["physics"])
-    assert all(t["met"] for t in errors["targets"].values())
+    assert all(t["met"] and t["met_on_every_flight"] for t in errors["targets"].values())
+    # one held-back log: its own ratios are those of all together
+    (flight,) = errors["per_flight"].values()
+    assert np.allclose(flight["ratio_to_constant"], models["quadid"]) and all(flight["met"])
     for mode in rates_doc["mode_physics"]:
         assert mode["stable"] and mode["torque_sign_ok"]
     conf = doc["conformance"]
@@ -278,3 +281,14 @@ def test_the_torque_path_from_a_run_s_vehicle_reproduces_the_true_torques(run_di
             measured = signal.sosfiltfilt(slow, torques[:n, k])
             true = signal.sosfiltfilt(slow, truth[name].to_numpy()[:n])
             assert np.corrcoef(measured, true)[0, 1] > 0.98, name
+
+
+def test_the_report_names_a_held_back_log_that_misses_a_target() -> None:
+    from quadid.pipeline.run import _per_flight_text
+
+    errors = {"horizons": [1, 10, 50], "per_flight": {
+        "/logs/a.usd": {"ratio_to_constant": [0.6, 0.7, 0.8], "met": [True, True, True]},
+        "/logs/b.usd": {"ratio_to_constant": [0.7, 1.2, 1.3], "met": [True, False, False]}}}
+    text = _per_flight_text(errors)
+    assert "a.usd 0.6 / 0.7 / 0.8;" in text and "b.usd 0.7 / 1.2 / 1.3 (NOT met at 10, 50 step(s))" in text
+    assert _per_flight_text({**errors, "per_flight": dict(list(errors["per_flight"].items())[:1])}) == ""

@@ -131,3 +131,33 @@ def test_residual_bounds_leave_out_the_rows_where_the_observer_has_no_estimate(c
     assert left_out == np.unique(held.segment).size and len(X) == len(Y) == len(seg) == len(held.X) - left_out
     np.testing.assert_allclose(X, refined.X_val[observed_rows(held.segment)])
     assert rates.conformance_rows(clustering.model, held, None)[3] == 0
+
+
+def test_prediction_errors_give_every_held_back_flight_alone(closed_loop):
+    train, _, _, fit = closed_loop
+
+    def flight(seed: int, name: str, disturbance: float) -> rates.RateDesign:
+        X, Y, S = closed_loop_rate_flights(1000, 1, seed, J=J, disturbance=disturbance)
+        return rates.RateDesign(X, Y, S, np.full(len(X), 3.7), (name,))
+
+    # twice the outside torque on a short flight, and one too short for a window of 50 rows
+    calm, gusty = flight(1, "calm", 3e-4), flight(3, "gusty", 6e-4).rows(np.arange(1000) < 200)
+    short = flight(4, "short", 3e-4).rows(np.arange(1000) < 40)
+    held = rates.RateDesign.stack([calm, gusty, short])
+    assert held.flights.tolist() == [0] * 1000 + [1] * 200 + [2] * 40
+
+    def errors(d: rates.RateDesign) -> dict:
+        return rates.prediction_errors(fit, train, d, rates.model_regressors(fit.model, d, fit.selection["observer_window"]),
+                                       CF21_NOMINAL)
+
+    together = errors(held)
+    assert list(together["per_flight"]) == ["calm", "gusty"]
+    for name, alone in (("calm", calm), ("gusty", gusty)):
+        mine = together["per_flight"][name]
+        assert np.allclose(mine["ratio_to_constant"], errors(alone)["models"]["quadid"]["ratio_to_constant"])
+    # the model loses to the constant predictor on the gusty flight (here 1.46 / 1.06 / 1.08 at 1 / 10 / 50
+    # steps), which all the flights together hide (0.94 / 0.69 / 0.98)
+    ratios = {n: e["ratio_to_constant"] for n, e in together["per_flight"].items()}
+    assert ratios["gusty"][1] > 1.0 and ratios["calm"][1] < 0.8 and together["targets"]["10"]["ratio"] < 0.8, ratios
+    assert together["per_flight"]["gusty"]["met"][1] is False and together["per_flight"]["calm"]["met"][1] is True
+    assert together["targets"]["10"]["met"] and not together["targets"]["10"]["met_on_every_flight"]

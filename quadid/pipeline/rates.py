@@ -44,7 +44,7 @@ import numpy as np
 
 from ident.errors import FitError
 from ident.logs.flightlog import FlightLog
-from ident.metrics import HORIZONS, horizon_table
+from ident.metrics import HORIZONS, horizon_table, window_starts
 from ident.pwa.baselines import ConstantRates, LatestSample, PhysicsRates, fit_arx
 from ident.pwa.block_shape import add_block_shape, block_shape_names, shape_columns, unshaped_columns
 from ident.pwa.fit import PWAFit, identify_pwa
@@ -114,7 +114,10 @@ THOROUGH = RateOptions(max_modes=3, stride=3, max_nfev=100)
 
 @dataclass(frozen=True)
 class RateDesign:
-    """Regressors ``X``, next-step outputs ``Y``, segment ids and battery voltage of some flights' rows."""
+    """Regressors ``X``, next-step outputs ``Y``, segment ids and battery voltage of some flights' rows.
+
+    ``flight`` is each row's flight, its index in ``sources`` (``None``: every row is of one flight).
+    """
 
     X: np.ndarray
     Y: np.ndarray
@@ -126,6 +129,21 @@ class RateDesign:
     notes: tuple[str, ...] = ()
     gyro_rate_hz: tuple[float, ...] = ()
     torque_shifts: tuple[float, ...] = ()
+    flight: np.ndarray | None = None
+
+    @property
+    def flights(self) -> np.ndarray:
+        """``(N,)`` each row's flight (zeros when the design does not say)."""
+        return np.zeros(len(self.X), dtype=np.int64) if self.flight is None else self.flight
+
+    def flight_name(self, index: int) -> str:
+        """The source of flight ``index`` (``"flight <index>"`` when the design names none)."""
+        return self.sources[index] if index < len(self.sources) else f"flight {index}"
+
+    def rows(self, keep: np.ndarray) -> RateDesign:
+        """The design of the rows ``keep`` (a boolean mask); the per-flight tuples stay whole."""
+        return replace(self, X=self.X[keep], Y=self.Y[keep], segment=self.segment[keep], vbat=self.vbat[keep],
+                       flight=self.flights[keep])
 
     @property
     def vbat_range(self) -> tuple[float, float]:
@@ -135,12 +153,17 @@ class RateDesign:
 
     @staticmethod
     def stack(parts: Sequence[RateDesign]) -> RateDesign:
-        """The rows of several designs together (of one regressor set)."""
+        """The rows of several designs together (of one regressor set); each part's flights stay apart."""
+        flights, offset = [], 0
+        for d in parts:
+            flights.append(d.flights + offset)
+            offset += max(len(d.sources), int(d.flights.max()) + 1 if d.flights.size else 0)
         return RateDesign(np.vstack([d.X for d in parts]), np.vstack([d.Y for d in parts]),
                           np.concatenate([d.segment for d in parts]), np.concatenate([d.vbat for d in parts]),
                           tuple(src for d in parts for src in d.sources), parts[0].regressors,
                           tuple(s for d in parts for s in d.torque_sources), tuple(n for d in parts for n in d.notes),
-                          tuple(r for d in parts for r in d.gyro_rate_hz), tuple(x for d in parts for x in d.torque_shifts))
+                          tuple(r for d in parts for r in d.gyro_rate_hz), tuple(x for d in parts for x in d.torque_shifts),
+                          np.concatenate(flights))
 
     @property
     def unshaped(self) -> RateDesign:
@@ -274,10 +297,10 @@ def design(logs: Sequence[FlightLog], vehicle: VehicleDescription, segment_offse
            torque_delay: float = 0.0) -> RateDesign:
     """The regressor matrix of ``logs`` (usable rows only, segments split at landings and gaps)."""
     data = rate_data(list(logs), vehicle, dt=RATE_DT, torque_source=torque_source, torque_delay=torque_delay)
-    X, Y, seg = rate_design(data, (*regressors, "vbat"), RATE_OUTPUTS)
-    return RateDesign(X[:, :-1], Y, seg + segment_offset, X[:, -1], data.sources, tuple(regressors),
+    X, Y, seg = rate_design(data, (*regressors, "vbat", "segment"), RATE_OUTPUTS)  # the frame's segment: its log
+    return RateDesign(X[:, :-2], Y, seg + segment_offset, X[:, -2], data.sources, tuple(regressors),
                       data.torque_sources, data.notes, tuple(float(g.find("gyro_x").rate_hz) for g in logs),
-                      data.torque_shifts)
+                      data.torque_shifts, X[:, -1].astype(np.int64))
 
 
 def torque_delay(idents: Sequence[FlightIdentification]) -> tuple[float, str]:
@@ -419,16 +442,37 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     three see the rows without the block shape; when the rows have it, the
     constant predictor at the latest native gyro sample (``latest_sample``)
     joins them. Every window of the held-back rows is used (stride 1).
+
+    ``per_flight`` gives, for each held-back flight with a window of 50 rows,
+    the constant predictor's error, the chosen model's ratios to it and
+    whether each meets its target: the errors of all flights together can
+    hide one that loses. ``targets`` says both whether all together meet the
+    targets (``met``) and whether every flight does (``met_on_every_flight``).
     """
     window = fit.selection["observer_window"] or OBSERVER_WINDOW
-    ours = horizon_table({"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor},
-                         X_held, held.Y, baseline="constant", segments=held.segment, stride=1)
+    models = {"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor}
+    ours = horizon_table(models, X_held, held.Y, baseline="constant", segments=held.segment, stride=1)
     table = {**baseline_errors(train, held, params, window), "quadid": ours["quadid"]}
-    ratios = table["quadid"]["ratio_to_constant"]
     targets = {**TARGET_RATIOS, 1: held.one_step_target}
+    per_flight = {}
+    for f in np.unique(held.flights):
+        keep = held.flights == f
+        part = held.rows(keep)
+        if not window_starts(len(part.X), max(HORIZONS), part.segment).size:
+            continue
+        errors = horizon_table(models, X_held[keep], part.Y, baseline="constant", segments=part.segment, stride=1)
+        r = errors["quadid"]["ratio_to_constant"]
+        name = held.flight_name(int(f))
+        if name in per_flight:
+            name = f"{name} (flight {f})"
+        per_flight[name] = {"constant_error": errors["constant"]["omega_error"], "ratio_to_constant": r,
+                            "met": [x <= targets[h] for h, x in zip(HORIZONS, r)]}
+    ratios = table["quadid"]["ratio_to_constant"]
     return {"horizons": list(HORIZONS), "models": table, "physics_disturbance_window": window,
-            "targets": {str(h): {"ratio": r, "at_most": targets[h], "met": r <= targets[h]}
-                        for h, r in zip(HORIZONS, ratios)}}
+            "targets": {str(h): {"ratio": r, "at_most": targets[h], "met": r <= targets[h],
+                                 "met_on_every_flight": all(e["met"][i] for e in per_flight.values())}
+                        for i, (h, r) in enumerate(zip(HORIZONS, ratios))},
+            "per_flight": per_flight}
 
 
 def baseline_errors(train: RateDesign, held: RateDesign, params: QuadrotorParams, window: int,

@@ -610,6 +610,22 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
+def _per_flight_text(errors: dict[str, Any]) -> str:
+    """The report's sentence on each held-back flight's ratios (none with a single flight)."""
+    flights = errors.get("per_flight", {})
+    if len(flights) < 2:
+        return ""
+    horizons = errors["horizons"]
+
+    def one(name: str, e: dict[str, Any]) -> str:
+        missed = [str(h) for h, ok in zip(horizons, e["met"]) if not ok]
+        return (f"{Path(name).name} {' / '.join(f'{x:.3g}' for x in e['ratio_to_constant'])}"
+                + (f" (NOT met at {', '.join(missed)} step(s))" if missed else ""))
+
+    return (f" Each held-back log alone, x the constant predictor at {' / '.join(map(str, horizons))} steps: "
+            + "; ".join(one(name, e) for name, e in flights.items()) + ".")
+
+
 def _report(doc: dict[str, Any], out: Path) -> None:
     """Render ``report.html`` from a run document; every figure it shows was written by its step (and checked
     on ``--resume`` against the step's record of its files)."""
@@ -648,7 +664,8 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                     f"latest_sample is the constant predictor at the latest native sample; the conformance and "
                     f"the verification use the model without them. " if r.get("block_shape") else "")
                  + " ".join(f"{h} step(s): {t['ratio']:.3g} x the constant predictor ({'met' if t['met'] else 'NOT met'}, "
-                            f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items()),
+                            f"target <= {t['at_most']:g})." for h, t in r["errors"]["targets"].items())
+                 + _per_flight_text(r["errors"]),
          "tables": [{"header": ["model"] + [f"{h}-step error [rad/s]" for h in r["errors"]["horizons"]]
                      + [f"{h}-step / constant" for h in r["errors"]["horizons"]]
                      + [f"{h}-step RMS p, q, r / constant" for h in r["errors"]["horizons"]],
