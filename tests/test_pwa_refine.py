@@ -138,7 +138,7 @@ def test_prediction_errors_give_every_held_back_flight_alone(closed_loop):
 
     def flight(seed: int, name: str, disturbance: float) -> rates.RateDesign:
         X, Y, S = closed_loop_rate_flights(1000, 1, seed, J=J, disturbance=disturbance)
-        return rates.RateDesign(X, Y, S, np.full(len(X), 3.7), (name,))
+        return rates.RateDesign(X, Y, S + 10 * seed, np.full(len(X), 3.7), (name,))
 
     # twice the outside torque on a short flight, and one too short for a window of 50 rows
     calm, gusty = flight(1, "calm", 3e-4), flight(3, "gusty", 6e-4).rows(np.arange(1000) < 200)
@@ -156,7 +156,7 @@ def test_prediction_errors_give_every_held_back_flight_alone(closed_loop):
         mine = together["per_flight"][name]
         assert np.allclose(mine["ratio_to_constant"], errors(alone)["models"]["quadid"]["ratio_to_constant"])
     # the model loses to the constant predictor on the gusty flight (here 1.46 / 1.06 / 1.08 at 1 / 10 / 50
-    # steps), which all the flights together hide (0.94 / 0.69 / 0.98)
+    # steps), which all the flights together hide (0.94 / 0.69 / 0.95)
     ratios = {n: e["ratio_to_constant"] for n, e in together["per_flight"].items()}
     assert ratios["gusty"][1] > 1.0 and ratios["calm"][1] < 0.8 and together["targets"]["10"]["ratio"] < 0.8, ratios
     assert together["per_flight"]["gusty"]["met"][1] is False and together["per_flight"]["calm"]["met"][1] is True
