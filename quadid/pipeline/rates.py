@@ -455,12 +455,17 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     table = {**baseline_errors(train, held, params, window), "quadid": ours["quadid"]}
     targets = {**TARGET_RATIOS, 1: held.one_step_target}
     per_flight = {}
-    for f in np.unique(held.flights):
+    flights = np.unique(held.flights)
+    for f in flights:
         keep = held.flights == f
         part = held.rows(keep)
-        if not window_starts(len(part.X), max(HORIZONS), part.segment).size:
+        if flights.size == 1:
+            errors = ours
+        elif window_starts(len(part.X), max(HORIZONS), part.segment).size:
+            errors = horizon_table(models, X_held[keep], part.Y, baseline="constant", segments=part.segment,
+                                   stride=1)
+        else:
             continue
-        errors = horizon_table(models, X_held[keep], part.Y, baseline="constant", segments=part.segment, stride=1)
         r = errors["quadid"]["ratio_to_constant"]
         name = held.flight_name(int(f))
         if name in per_flight:
