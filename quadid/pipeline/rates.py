@@ -457,15 +457,15 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     per_flight = {}
     flights = np.unique(held.flights)
     for f in flights:
-        keep = held.flights == f
-        part = held.rows(keep)
         if flights.size == 1:
             errors = ours
-        elif window_starts(len(part.X), max(HORIZONS), part.segment).size:
+        else:
+            keep = held.flights == f
+            part = held.rows(keep)
+            if not window_starts(len(part.X), max(HORIZONS), part.segment).size:
+                continue
             errors = horizon_table(models, X_held[keep], part.Y, baseline="constant", segments=part.segment,
                                    stride=1)
-        else:
-            continue
         r = errors["quadid"]["ratio_to_constant"]
         name = held.flight_name(int(f))
         if name in per_flight:
