@@ -76,14 +76,28 @@ def test_fit_pwa_rates_refined_on_held_back_flight(repo_root, capsys):
     chirp, multi = repo_root / "logs" / "cf21-chirp.usd", repo_root / "logs" / "cf21-multisine.usd"
     if not chirp.exists():
         pytest.skip("sample logs not generated")
-    assert _run(["pwa", str(chirp), "--preset", "rates", "--modes", "1", "--validate", str(multi), "--refine",
-                 "--json"]) == 0
+    hover = repo_root / "logs" / "cf21-hover.usd"
+    assert _run(["pwa", str(chirp), "--preset", "rates", "--modes", "1", "--validate", str(multi), str(hover),
+                 "--refine", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["refined"] and doc["prediction"]["on"] == "validation"
     assert doc["regressors"][-3:] == ["d_p", "d_q", "d_r"]
     mode = doc["mode_physics"][0]
     assert mode["stable"] and mode["torque_sign_ok"]
-    assert all(r < 1.0 for r in doc["prediction"]["models"]["pwa"]["ratio_to_constant"])
+    pred = doc["prediction"]
+    assert all(r < 1.0 for r in pred["models"]["pwa"]["ratio_to_constant"])
+    # each held-back flight alone: the calm hover's constant predictor errs far less than the multisine's,
+    # so the two together are the multisine's ratios and would hide the hover's
+    flights = pred["per_flight"]
+    assert set(flights) == {str(multi), str(hover)}
+    assert flights[str(hover)]["constant_error"][0] < 0.1 * flights[str(multi)]["constant_error"][0]
+    assert abs(flights[str(multi)]["ratio_to_constant"][0] - pred["models"]["pwa"]["ratio_to_constant"][0]) < 0.05
+    for i, h in enumerate(pred["horizons"]):
+        target = pred["targets"][str(h)]
+        assert target["at_most"] == (0.75 if h == 1 else 1.0)  # the sample logs' gyro is logged at 500 Hz
+        assert target["met"] == (target["ratio"] <= target["at_most"])
+        assert target["met_on_every_flight"] == all(f["ratio_to_constant"][i] <= target["at_most"]
+                                                    for f in flights.values())
 
 
 def test_fit_pwa_rates_block_shape_serves_the_first_step_and_is_not_verified(repo_root, tmp_path, capsys):

@@ -19,7 +19,8 @@ else identified on the DATA logs as ``quadid run`` does (rotor map, thrust
 coefficient, motor lags, inertias, the gyro's delay behind the torques), and ``--json`` adds
 the open-loop errors at 1, 10 and 50 steps of the constant predictor, linear ARX,
 the physics model and the fitted model, as ratios to the constant predictor
-(``prediction``); ``--refine`` constrains every mode to a stable rate block and
+(``prediction``, with the fitted model's ratios on each flight alone, ``per_flight``, and
+against the targets of ``quadid run``, ``targets``); ``--refine`` constrains every mode to a stable rate block and
 physical torque gains and refines it for 50-step prediction, with a disturbance
 state (:mod:`ident.pwa.refine`), and ``--block-shape`` adds the gyro block's
 shape of a gyro logged faster than the model rate (:mod:`ident.pwa.block_shape`:
@@ -36,7 +37,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from .modes import apply_mode
 from .names import RATES_TORQUE_SOURCES, comma_list
@@ -57,6 +58,23 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from ident.pwa.fit import PWAFit
+
+
+class _Design(NamedTuple):
+    """A fit's rows: regressors, outputs, segment ids, their names and the sample time [s].
+
+    With ``--preset rates`` also each row's flight (an index into ``sources``) and each flight's gyro rate [Hz].
+    """
+
+    X: np.ndarray
+    Y: np.ndarray
+    segment: np.ndarray
+    regressors: tuple[str, ...]
+    outputs: tuple[str, ...]
+    dt: float
+    flight: np.ndarray | None = None
+    sources: tuple[str, ...] = ()
+    gyro_rate_hz: tuple[float, ...] = ()
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -134,9 +152,8 @@ def _read_table(path: str) -> pd.DataFrame:
     return parquet_frame(path, [])
 
 
-def _rates_design(logs: list, args: argparse.Namespace, vehicle
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...], float]:
-    """The rates preset's regressors, outputs, segments, names and dt from flight logs, with ``vehicle``'s torque path."""
+def _rates_design(logs: list, args: argparse.Namespace, vehicle) -> _Design:
+    """The rates preset's rows of flight logs, with ``vehicle``'s torque path."""
     from ident.errors import FitError
     from ident.pwa.block_shape import block_shape_names
     from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, rate_data,
@@ -157,14 +174,13 @@ def _rates_design(logs: list, args: argparse.Namespace, vehicle
     if missing:
         raise FitError(f"{', '.join(map(str, data.sources))}: no {', '.join(missing)} (velocity and attitude are not "
                        "logged)")
-    X, Y, seg = rate_design(data, regs)
-    return X, Y, seg, regs, RATE_OUTPUTS, dt
+    X, Y, seg = rate_design(data, (*regs, "segment"))  # the frame's segment: its log
+    return _Design(X[:, :-1], Y, seg, regs, RATE_OUTPUTS, dt, X[:, -1].astype(int), data.sources,
+                   tuple(float(log.find("gyro_x").rate_hz) for log in logs))
 
 
-def _design(
-    paths: list[str], args: argparse.Namespace
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[str, ...], float]:
-    """Regressors, outputs, segments, names and dt from the DATA files (``--regressors``)."""
+def _design(paths: list[str], args: argparse.Namespace) -> _Design:
+    """The rows of the DATA files (``--regressors``)."""
     import pandas as pd
 
     from ident.errors import FitError
@@ -188,7 +204,7 @@ def _design(
     table = pd.concat(frames, ignore_index=True)
     X, Y, seg = lagged_design(table, args.regressors, args.output, table["__segment"].to_numpy(),
                               output_lead=0 if args.static else 1)
-    return X, Y, seg, tuple(args.regressors), tuple(args.output), dt
+    return _Design(X, Y, seg, tuple(args.regressors), tuple(args.output), dt)
 
 
 def fit_document(fit: PWAFit, model=None) -> dict:
@@ -220,11 +236,13 @@ def fit_document(fit: PWAFit, model=None) -> dict:
     }
 
 
-def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: tuple,
+def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: _Design, held: _Design,
                       vehicle) -> tuple[Any, dict[str, Any]]:
     """The rates preset's model (refined with ``--refine``) and its ``prediction`` and ``mode_physics`` blocks.
 
-    With ``--refine`` the one-step FIT entries are the refined model's.
+    ``prediction`` gives the errors on ``held`` of all flights together, of each flight alone
+    (``per_flight``) and against the targets (``targets``, as ``quadid run`` gives them). With
+    ``--refine`` the one-step FIT entries are the refined model's.
     """
     import numpy as np
 
@@ -233,10 +251,10 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: 
     from ident.pwa.block_shape import add_block_shape, shape_columns, unshaped_columns
     from ident.pwa.observer import OBSERVER_WINDOW
     from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
-    from quadid.pipeline.rates import RateDesign, baseline_errors
+    from quadid.pipeline.rates import TARGET_RATIOS, RateDesign, baseline_errors, flight_ratios, target_block
 
-    X, Y, seg, regressors, outputs, dt = data
-    Xh, Yh, segh = held
+    X, Y, seg, regressors, outputs, dt = data[:6]
+    Xh, Yh, segh = held[:3]
     shape, plain = shape_columns(regressors), unshaped_columns(regressors)
     model, Xm, simulator = fit.model, Xh[:, plain], fit.model
     if args.refine:
@@ -246,15 +264,20 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: tuple, held: 
         refined = refine_modes(start, X[:, order], Y, seg, bounds=PhysicalBounds(vehicle.J),
                                observer_window=args.observer or None, validation=(Xh[:, order], Yh, segh))
         model, Xm, simulator = refined.model, refined.X_val, refined.predictor
-    def design(X_: np.ndarray, Y_: np.ndarray, seg_: np.ndarray) -> RateDesign:
-        return RateDesign(X_, Y_, seg_, np.full(len(X_), np.nan), (), tuple(regressors))
+    def design(d: _Design) -> RateDesign:
+        return RateDesign(d.X, d.Y, d.segment, np.full(len(d.X), np.nan), d.sources, tuple(regressors),
+                          gyro_rate_hz=d.gyro_rate_hz, flight=d.flight)
 
-    table = baseline_errors(design(X, Y, seg), design(Xh, Yh, segh), vehicle.params, args.observer or OBSERVER_WINDOW,
-                            dt)
-    ours = horizon_table({"constant": ConstantRates(model.regressors), "pwa": simulator}, Xm, Yh,
-                         baseline="constant", segments=segh, stride=1)
+    rows = design(held)
+    table = baseline_errors(design(data), rows, vehicle.params, args.observer or OBSERVER_WINDOW, dt)
+    models = {"constant": ConstantRates(model.regressors), "pwa": simulator}
+    ours = horizon_table(models, Xm, Yh, baseline="constant", segments=segh, stride=1)
+    targets = {**TARGET_RATIOS, 1: rows.one_step_target}
+    per_flight = flight_ratios(models, "pwa", Xm, rows, targets, whole=ours)
     doc = {"prediction": {"on": "validation" if args.validate else "training", "horizons": [1, 10, 50],
-                          "models": {**table, "pwa": ours["pwa"]}},
+                          "models": {**table, "pwa": ours["pwa"]},
+                          "targets": target_block(ours["pwa"]["ratio_to_constant"], targets, per_flight),
+                          "per_flight": per_flight},
            "mode_physics": mode_physics(model, vehicle.J), "refined": bool(args.refine),
            "vehicle": {"name": vehicle.description.name, "reference_J": list(vehicle.J),
                        "reference_J_from": vehicle.J_from, "torque_delay_s": vehicle.torque_delay,
@@ -296,23 +319,23 @@ def run(args: argparse.Namespace) -> int:
         data = _rates_design(logs, args, vehicle)
         held = _rates_design([read_with_options(p, args) for p in args.validate], args, vehicle) if args.validate \
             else None
-        if held and held[3] != data[3]:
-            raise FitError(f"the validation logs give the regressors {', '.join(held[3])}, the training logs "
-                           f"{', '.join(data[3])} (their gyros are logged at other rates)")
+        if held and held.regressors != data.regressors:
+            raise FitError(f"the validation logs give the regressors {', '.join(held.regressors)}, the training logs "
+                           f"{', '.join(data.regressors)} (their gyros are logged at other rates)")
     else:
         data = _design(args.data, args)
         held = _design(args.validate, args) if args.validate else None
-    X, Y, seg, regressors, outputs, dt = data
+    X, Y, seg, regressors, outputs, dt = data[:6]
     # the regions and the clustering never see the rates preset's block shape
     plain = unshaped_columns(regressors) if args.preset == "rates" else list(range(len(regressors)))
-    Xv, Yv = (held[0][:, plain], held[1]) if held else (None, None)
+    Xv, Yv = (held.X[:, plain], held.Y) if held else (None, None)
     fit = identify_pwa(
         X[:, plain], Y, n_modes=args.modes, regressors=tuple(regressors[i] for i in plain), outputs=outputs, dt=dt,
         local_size=args.local_size, max_modes=args.max_modes, X_val=Xv, Y_val=Yv, random_state=args.seed,
     )
     model, extra = fit.model, {}
     if args.preset == "rates":
-        model, extra = _rates_prediction(args, fit, data, held[:3] if held else (X, Y, seg), vehicle)
+        model, extra = _rates_prediction(args, fit, data, held or data, vehicle)
     doc = {**fit_document(fit, model), **extra}
     doc["static"] = args.static
     if args.model_out:
@@ -339,6 +362,10 @@ def run(args: argparse.Namespace) -> int:
             r = doc["prediction"]["models"]["pwa"]["ratio_to_constant"]
             ratios = (f", {doc['prediction']['on']} error / constant at 1, 10, 50 steps: "
                       + ", ".join(f"{x:.3g}" for x in r))
+            flights = doc["prediction"]["per_flight"]
+            if len(flights) > 1:
+                ratios += " (" + "; ".join(f"{Path(name).name} " + ", ".join(f"{x:.3g}" for x in e["ratio_to_constant"])
+                                           for name, e in flights.items()) + ")"
         print(f"{model.n_modes} modes ({doc['n_parameter_sets']} parameter sets), "
               f"train FIT {doc['train_fit_pct']:.1f} %{val}{ratios}, {fit.fit_time_s:.2f} s"
               + (f" -> {doc['model_file']}" if args.model_out else ""))

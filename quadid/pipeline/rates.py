@@ -454,30 +454,64 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     ours = horizon_table(models, X_held, held.Y, baseline="constant", segments=held.segment, stride=1)
     table = {**baseline_errors(train, held, params, window), "quadid": ours["quadid"]}
     targets = {**TARGET_RATIOS, 1: held.one_step_target}
-    per_flight = {}
-    flights = np.unique(held.flights)
-    for f in flights:
-        if flights.size == 1:
-            errors = ours
-        else:
-            keep = held.flights == f
-            part = held.rows(keep)
-            if not window_starts(len(part.X), max(HORIZONS), part.segment).size:
-                continue
-            errors = horizon_table(models, X_held[keep], part.Y, baseline="constant", segments=part.segment,
-                                   stride=1)
-        r = errors["quadid"]["ratio_to_constant"]
-        name = held.flight_name(int(f))
-        if name in per_flight:
-            name = f"{name} (flight {f})"
-        per_flight[name] = {"constant_error": errors["constant"]["omega_error"], "ratio_to_constant": r,
-                            "met": [x <= targets[h] for h, x in zip(HORIZONS, r)]}
-    ratios = table["quadid"]["ratio_to_constant"]
+    per_flight = flight_ratios(models, "quadid", X_held, held, targets, whole=ours)
     return {"horizons": list(HORIZONS), "models": table, "physics_disturbance_window": window,
-            "targets": {str(h): {"ratio": r, "at_most": targets[h], "met": r <= targets[h],
-                                 "met_on_every_flight": all(e["met"][i] for e in per_flight.values())}
-                        for i, (h, r) in enumerate(zip(HORIZONS, ratios))},
+            "targets": target_block(table["quadid"]["ratio_to_constant"], targets, per_flight),
             "per_flight": per_flight}
+
+
+def target_block(ratios: Sequence[float], targets: dict[int, float],
+                 per_flight: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``{horizon: {"ratio", "at_most", "met", "met_on_every_flight"}}`` of a model's ratios to the constant
+    predictor at :data:`HORIZONS` (all flights together) and of its ratios per flight (:func:`flight_ratios`)."""
+    return {str(h): {"ratio": r, "at_most": targets[h], "met": r <= targets[h],
+                     "met_on_every_flight": all(e["met"][i] for e in per_flight.values())}
+            for i, (h, r) in enumerate(zip(HORIZONS, ratios))}
+
+
+def flight_ratios(models: dict[str, Any], name: str, X: np.ndarray, rows: RateDesign, targets: dict[int, float],
+                  whole: dict[str, Any] | None = None) -> dict[str, dict[str, Any]]:
+    """Model ``name``'s errors on each flight of ``rows`` alone, as ratios to the constant predictor.
+
+    Parameters
+    ----------
+    models
+        ``{"constant": ..., name: ...}``, predictors for :func:`ident.metrics.horizon_table`.
+    name
+        The model whose ratios are given.
+    X
+        Its regressor matrix of ``rows`` (row for row).
+    rows
+        The rows, with each row's flight (:attr:`RateDesign.flights`).
+    targets
+        The largest ratio that meets the target at each horizon.
+    whole
+        The table of all rows together, taken as is when there is only one flight.
+
+    Returns
+    -------
+    dict
+        ``{flight: {"constant_error", "ratio_to_constant", "met"}}`` for each flight with a window of
+        :data:`HORIZON` rows; ``met`` says for each horizon whether the ratio is at most its target.
+    """
+    per_flight = {}
+    flights = np.unique(rows.flights)
+    for f in flights:
+        if flights.size == 1 and whole is not None:
+            errors = whole
+        else:
+            keep = rows.flights == f
+            part = rows.rows(keep)
+            if not window_starts(len(part.X), HORIZON, part.segment).size:
+                continue
+            errors = horizon_table(models, X[keep], part.Y, baseline="constant", segments=part.segment, stride=1)
+        r = errors[name]["ratio_to_constant"]
+        label = rows.flight_name(int(f))
+        if label in per_flight:
+            label = f"{label} (flight {f})"
+        per_flight[label] = {"constant_error": errors["constant"]["omega_error"], "ratio_to_constant": r,
+                             "met": [x <= targets[h] for h, x in zip(HORIZONS, r)]}
+    return per_flight
 
 
 def baseline_errors(train: RateDesign, held: RateDesign, params: QuadrotorParams, window: int,
