@@ -4,7 +4,7 @@ Run ``python -m benchmarks.sim_vs_real [--data DIR] [--json] [--rates]`` from th
 defaults to ``../shared/data``). For each real log a simulated flight of the same kind, on a simulated jana
 vehicle (:func:`jana_vehicle`: ``crazyflie21(seed, mass=JANA_MASS, motor=JANA_MOTOR)`` with
 ``JANA_DISTURBANCES`` and ``JANA_SENSORS``: 34.7 g, rotors lagging 75 ms behind PWM after 4 ms, a
-velocity-proportional outside moment fitted to jana02's differential PWM, slow and fast random moments, the
+velocity-proportional outside moment fitted to the real figure eights' slow torques, slow and fast random moments, the
 frame's vibration on the gyro and the firmware's 80 Hz gyro low-pass, fitted to jana05):
 
 * ``jana02`` (a fast figure eight at 0.25 m, about 1 m x 0.45 m in 5 s): ``figure8``, amplitude 0.95 m,
@@ -28,9 +28,11 @@ model (:func:`ident.rotor.speed.fit_speed_model`: lag, dead time, rms residual, 
 explained; median over the motors); how well the yaw attitude PID's D term (``0.35 * -dyaw/dt``, from the
 logged yaw estimate) explains the high-passed (> 30 Hz) yaw differential of the PWM (correlation, counts per
 deg/s); the rate tracking (rms of rate reference minus true rate; the real logs carry no rate set point);
-the gyro's rms in the bands 5-20, 20-80 and 120-250 Hz; and the roll, pitch and yaw torque from the rotor
+the gyro's rms in the bands 5-20, 20-80 and 120-250 Hz; the roll, pitch and yaw torque from the rotor
 speeds (``K_F omega^2`` through the X frame's arms, and for yaw times Foerster's reaction torque per
-thrust) at 0.1-1 Hz, the slow torque that the controller holds against outside moments.
+thrust) at 0.1-1 Hz, the slow torque that the controller holds against outside moments; and the velocity
+moment that torque answers (:func:`velocity_moment`: its least-squares slopes on the body velocity at 0.1-1 Hz,
+in the simulator's ``aero_moment_coeff`` form).
 
 ``--rates``: the rate models of :func:`benchmarks.pwa._rate_rows` (constant predictor, ARX, physics, physics
 with the disturbance state, latest gyro sample, quadid) on the real jana05 held back (trained on jana00, jana02,
@@ -56,6 +58,7 @@ from scipy import signal
 
 from ident.errors import IdentError
 from ident.logs.readers import read_log
+from ident.pwa.rates import body_velocity
 from ident.rotor.map import published_map
 from ident.rotor.speed import fit_speed_model, speed_drive
 from ident.vehicle.quadrotor import quaternion_to_euler
@@ -86,6 +89,8 @@ SKIP_S = 3.0
 #: Yaw attitude PID's kd (platform_defaults_cf2.h) for the D-term statistic.
 YAW_KD = 0.35
 VEHICLE_SEED = 21
+#: Least rms body velocity at 0.1-1 Hz [m/s] from which :func:`velocity_moment` gives a slope.
+MIN_BAND_VELOCITY = 0.1
 INITIAL_SOC = 0.92
 
 
@@ -168,7 +173,24 @@ def flight_statistics(path: Path, skip_s: float = 0.0) -> dict[str, Any]:
         out.update({"rotor_lag_ms": 1e3 * lag_s, "rotor_dead_ms": 1e3 * dead_s, "rotor_rms_rad_s": rms, "rotor_r2": r2,
                     "omega_mean_rad_s": float(np.mean([np.mean(s[f"omega_{i}"][rows]) for i in range(1, 5)])),
                     "slow_torque_rms_unm": (1e6 * _band_rms(torque, fs, ((0.1, 1.0),), 4096)[0]).tolist()})
+        uvw = body_velocity(s.to_frame().loc[rows].astype(float))
+        if uvw is not None:
+            out["velocity_moment_unm_per_mps"] = [None if k is None else 1e6 * k for k in velocity_moment(torque, uvw, fs)]
     return out
+
+
+def velocity_moment(torque: np.ndarray, uvw: np.ndarray, fs: float) -> list[float | None]:
+    """``[k_phi, k_theta, k_psi]`` [N m per m/s]: the outside moment ``(-k_phi v, k_theta u, -k_psi v)`` that
+    the torques ``(N, 3)`` answer, from their least-squares slopes on the body velocities ``uvw`` ``(N, 3)``,
+    both band-passed to 0.1-1 Hz (where the controller holds the moment and the body barely accelerates).
+    ``None`` where the velocity moves less than :data:`MIN_BAND_VELOCITY` there (a hover tells nothing)."""
+    b, a = signal.butter(2, (0.1, 1.0), "bandpass", fs=fs)
+    tau, vel = signal.filtfilt(b, a, torque, axis=0), signal.filtfilt(b, a, uvw, axis=0)
+
+    def slope(y: np.ndarray, x: np.ndarray, sign: float) -> float | None:
+        return sign * float(x @ y / (x @ x)) if x.std() >= MIN_BAND_VELOCITY else None
+
+    return [slope(tau[:, 0], vel[:, 1], 1.0), slope(tau[:, 1], vel[:, 0], -1.0), slope(tau[:, 2], vel[:, 1], 1.0)]
 
 
 def simulate(real: str, variant: dict[str, Any], folder: Path) -> tuple[dict[str, Any], float]:
@@ -219,6 +241,9 @@ ROWS = (
     ("roll torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None])[0], "{:.1f}"),
     ("pitch torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None, None])[1], "{:.1f}"),
     ("yaw torque 0.1-1 Hz rms [uN m]", lambda s: (s.get("slow_torque_rms_unm") or [None] * 3)[2], "{:.1f}"),
+    ("vel. moment k_phi [uN m s/m]", lambda s: (s.get("velocity_moment_unm_per_mps") or [None])[0], "{:.0f}"),
+    ("vel. moment k_theta [uN m s/m]", lambda s: (s.get("velocity_moment_unm_per_mps") or [None] * 2)[1], "{:.0f}"),
+    ("vel. moment k_psi [uN m s/m]", lambda s: (s.get("velocity_moment_unm_per_mps") or [None] * 3)[2], "{:.0f}"),
 )
 
 

@@ -206,6 +206,12 @@ def test_ground_effect_and_outside_moments():
     assert 1.0 < d.ground_factor(0.09) < 1.005 and d.ground_factor(0.005) == 1.5
     assert Disturbances().ground_factor(0.01) == 1.0 and not Disturbances().active
     np.testing.assert_allclose(d.moment(np.array([1.0, -2.0, 0.3])), [6e-4 + 1e-5, 3e-4, -2e-5])
+    # per axis: roll and yaw answer the side velocity v, pitch the forward velocity u
+    axes = Disturbances(aero_moment_coeff=(4e-4, 6e-4, 3e-5))
+    np.testing.assert_allclose(axes.moment(np.array([1.0, -2.0, 0.3])), [8e-4, 6e-4, 6e-5])
+    assert axes.to_dict()["aero_moment_coeff"] == [4e-4, 6e-4, 3e-5] and d.aero_moment_coeff == (3e-4, 3e-4, 0.0)
+    with pytest.raises(ValueError, match="three"):
+        Disturbances(aero_moment_coeff=(1e-4, 2e-4))
 
 
 def test_a_motor_dead_time_delays_the_thrust_by_whole_controller_periods():

@@ -252,10 +252,12 @@ class Disturbances:
     ----------
     aero_moment_coeff
         Velocity-proportional aerodynamic moment (rotor flapping in forward
-        flight) [N m per m/s]: ``tau_phi = -k v``, ``tau_theta = k u`` with the
-        body velocities ``u, v``. On a figure eight at about 0.5 m/s,
-        ``k = 3e-4`` gives moments of about 1.5e-4 N m rms, the size seen on
-        the real jana logs.
+        flight; for yaw, the body's side force acting off the centre of mass)
+        [N m per m/s]: ``(k_phi, k_theta, k_psi)`` gives ``tau_phi = -k_phi v``,
+        ``tau_theta = k_theta u``, ``tau_psi = -k_psi v`` with the body
+        velocities ``u, v``; one number ``k`` is ``(k, k, 0)``. On a figure
+        eight at about 0.5 m/s, ``k = 3e-4`` gives moments of about 1.5e-4 N m
+        rms.
     moment_offset
         Constant moment (centre of mass off the rotors' centre) [N m], body FRD.
     rotor_radius
@@ -270,15 +272,22 @@ class Disturbances:
         without them draws the same sensor noise as before).
     """
 
-    aero_moment_coeff: float = 0.0
+    aero_moment_coeff: float | tuple[float, float, float] = 0.0
     moment_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rotor_radius: float = 0.0
     moment_noise: tuple[MomentNoise, ...] = ()
 
+    def __post_init__(self) -> None:
+        k = self.aero_moment_coeff
+        coeffs = (float(k), float(k), 0.0) if np.isscalar(k) else tuple(float(c) for c in k)
+        if len(coeffs) != 3:
+            raise ValueError(f"aero_moment_coeff: one number or three (roll, pitch, yaw), not {k!r}")
+        object.__setattr__(self, "aero_moment_coeff", coeffs)
+
     @property
     def active(self) -> bool:
         """Whether any disturbance is on."""
-        return bool(self.aero_moment_coeff or any(self.moment_offset) or self.rotor_radius or self.moment_noise)
+        return bool(any(self.aero_moment_coeff) or any(self.moment_offset) or self.rotor_radius or self.moment_noise)
 
     def ground_factor(self, height: float) -> float:
         """Thrust multiplier of the ground effect at ``height`` [m] above the floor."""
@@ -289,12 +298,12 @@ class Disturbances:
 
     def moment(self, uvw: np.ndarray) -> np.ndarray:
         """Outside moment [N m] at body velocities ``uvw`` [m/s]."""
-        k = self.aero_moment_coeff
-        return np.array([-k * uvw[1], k * uvw[0], 0.0]) + np.asarray(self.moment_offset, dtype=float)
+        k_phi, k_theta, k_psi = self.aero_moment_coeff
+        return np.array([-k_phi * uvw[1], k_theta * uvw[0], -k_psi * uvw[1]]) + np.asarray(self.moment_offset, dtype=float)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON representation."""
-        return {"aero_moment_coeff": self.aero_moment_coeff, "moment_offset": list(self.moment_offset),
+        return {"aero_moment_coeff": list(self.aero_moment_coeff), "moment_offset": list(self.moment_offset),
                 "rotor_radius": self.rotor_radius,
                 "moment_noise": [{"rms": list(m.rms), "correlation_s": m.correlation_s} for m in self.moment_noise]}
 
@@ -395,13 +404,20 @@ JANA_MOTOR = MotorParams(time_constant=0.075, dead_time=0.004)
 #: The jana vehicle's stated take-off mass [kg] (34.7 g with the RPM and uSD decks).
 JANA_MASS = 0.0347
 JANA_DISTURBANCES = Disturbances(
-    aero_moment_coeff=7e-4,
+    aero_moment_coeff=(4.1e-4, 6.3e-4, 3.0e-5),
     moment_noise=(MomentNoise((45e-6, 20e-6, 13.5e-6), 0.5), MomentNoise((14e-6, 10e-6, 0.0), 0.005)))
 """Outside moments of the jana flights.
 
-* The velocity-proportional moment makes the firmware-flown figure eight of
-  ``benchmarks.sim_vs_real`` need as much differential PWM as the real jana02
-  (1580 vs 1760 counts rms; 0 gives 510).
+* The velocity-proportional moment is the one the real figure eights' rotor
+  speeds answer: at 0.1-1 Hz their roll torque follows the side velocity
+  with 409, 441, 376 uN m per m/s on jana00, 02, 11 (96-99 % of its variance),
+  the pitch torque the forward velocity with 653, 630, 603 and the yaw torque
+  the side velocity with 32, 30, 8 (``velocity_moment`` of
+  ``benchmarks.sim_vs_real``, which finds 409, 644, 31 on the simulated figure
+  eight). It gives the simulated figure eight roll and pitch torques of 334 and
+  544 uN m rms at 0.1-1 Hz (real jana02 359 and 508; the isotropic 7e-4 fitted
+  before to the differential PWM gave 552 and 603) but less differential PWM
+  than the real flight (1330 vs 1760 counts rms; it was 1610).
 * The random moments are fitted to the real jana05, a hover that yaws at
   -135 deg/s, where no velocity moment acts (``benchmarks.sim_vs_real``). The
   slow one (0.5 s) gives the roll, pitch and yaw torque from the rotor speeds
@@ -412,11 +428,11 @@ JANA_DISTURBANCES = Disturbances(
   and 0.8).
 * With them (and :data:`JANA_SENSORS`) the held-back spin flight of
   ``benchmarks.sim_vs_real --rates`` has the real jana05's constant-predictor
-  errors (0.031, 0.129, 0.210 rad/s at 1, 10, 50 steps against the real 0.032,
-  0.115, 0.217; without them 0.014, 0.068, 0.160), and quadid's model trained
+  errors (0.031, 0.128, 0.210 rad/s at 1, 10, 50 steps against the real 0.032,
+  0.115, 0.217; without them 0.014, 0.067, 0.160), and quadid's model trained
   on simulated figure eights does on it what it does on the real one (0.66,
-  0.68, 1.09 x constant against 0.67, 0.67, 1.09; without them 1.72, 2.88, 4.92;
-  without the slow yaw moment 0.66, 0.62, 1.02).
+  0.67, 1.08 x constant against 0.67, 0.67, 1.09; without them 1.10, 1.45, 2.63;
+  without the slow yaw moment, and with the former velocity moment, 0.66, 0.62, 1.02).
 """
 #: Sensors of the jana flights: the frame's vibration on the gyro (roll and pitch more than yaw) and the
 #: firmware's 80 Hz gyro low-pass, fitted to the real jana05's gyro above 20 Hz (20-80 and 120-250 Hz: 0.84 and
