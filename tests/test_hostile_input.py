@@ -303,3 +303,21 @@ def test_nonfinite_intervals_are_refused(capsys, repo_root: Path) -> None:
         err = capsys.readouterr().err
         assert message in err and len(err.splitlines()) == 1
     assert json.loads(json.dumps({"ok": True}))
+
+
+def test_a_flight_too_short_for_its_speed_models_is_named_in_one_line(tmp_path: Path, repo_root: Path) -> None:
+    """1.5 s of flight leave a second of rotor-speed rows: too few to fit the motors' speed models. The error
+    names the log, whether it is a validation log of ``fit pwa`` or the only log of ``run`` (which draws its
+    figures first and must not warn about an empty legend)."""
+    from ident.vehicle.sim import simulate_flight, write_flight
+
+    short = tmp_path / "short.usd"
+    write_flight(simulate_flight("rate-steps", seed=2, duration=1.5), short, "usd")
+    chirp = str(repo_root / "logs" / "cf21-chirp.usd")
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    for argv in (["fit", "pwa", chirp, "--preset", "rates", "--modes", "1", "--validate", str(short)],
+                 ["run", str(short), "--out", str(tmp_path / "r")]):
+        res = subprocess.run([sys.executable, "-m", "quadid.cli", *argv], capture_output=True, text=True, cwd=REPO,
+                             env=env)
+        assert res.returncode == 1 and len(res.stderr.splitlines()) == 1, res.stderr
+        assert f"{short}: motor 1: only 1.0 s of usable rotor-speed rows" in res.stderr, res.stderr

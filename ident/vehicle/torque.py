@@ -240,4 +240,7 @@ def torque_path(log: FlightLog, vehicle: VehicleDescription, rate_hz: float | No
     """
     frame, rate, quality = flight_frame(log, vehicle.rotor_diameter, rate_hz, required=TORQUE_COLUMNS, extra=extra,
                                         rotor_speeds=rotor_speeds)
-    return frame, body_torques(frame, vehicle, quality, rate_hz=rate)
+    try:
+        return frame, body_torques(frame, vehicle, quality, rate_hz=rate)
+    except FitError as exc:  # name the log: the torque path's own messages do not know it
+        raise FitError(f"{log.meta.source}: {exc}") from exc

@@ -81,10 +81,12 @@ def plot_vehicle(per_log: Sequence[Mapping[str, Any]], nominal_J: Sequence[float
     """
     plt = _pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(13, 6), sharex=True, constrained_layout=True)
+    named = False
     for entry in per_log:
         inertia = entry.get("inertia")
         if not inertia:
             continue
+        named = True
         name = Path(entry["source"]).name
         for k, axis in enumerate(inertia["axes"]):
             bands = axis["bands"]
@@ -105,6 +107,7 @@ def plot_vehicle(per_log: Sequence[Mapping[str, Any]], nominal_J: Sequence[float
             ax.set_xscale("log")
             ax.set_xticks([1, 1.5, 2, 3, 4, 6], ["1", "1.5", "2", "3", "4", "6"])
             ax.minorticks_off()
-    axes[0, 0].legend(fontsize=6)
+    if named:  # a figure of no log's bands has no legend to show
+        axes[0, 0].legend(fontsize=6)
     fig.savefig(path, dpi=110)
     plt.close(fig)
