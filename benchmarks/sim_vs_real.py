@@ -1,7 +1,7 @@
 """The flight simulator against the real jana flights: gyro, PWM spread and spectrum, rotor speeds, yaw D term.
 
-Run ``python -m benchmarks.sim_vs_real [--data DIR] [--json] [--rates]`` from the repository root (``DIR``
-defaults to ``../shared/data``). For each real log a simulated flight of the same kind, on a simulated jana
+Run ``python -m benchmarks.sim_vs_real [--data DIR] [--json] [--velocity-moment] [--rates]`` from the repository
+root (``DIR`` defaults to ``../shared/data``). For each real log a simulated flight of the same kind, on a simulated jana
 vehicle (:func:`jana_vehicle`: ``crazyflie21(seed, mass=JANA_MASS, motor=JANA_MOTOR)`` with
 ``JANA_DISTURBANCES`` and ``JANA_SENSORS``: 34.7 g, rotors lagging 75 ms behind PWM after 4 ms, a
 velocity-proportional outside moment fitted to the real figure eights' slow torques, slow and fast random moments, the
@@ -33,6 +33,9 @@ speeds (``K_F omega^2`` through the X frame's arms, and for yaw times Foerster's
 thrust) at 0.1-1 Hz, the slow torque that the controller holds against outside moments; and the velocity
 moment that torque answers (:func:`velocity_moment`: its least-squares slopes on the body velocity at 0.1-1 Hz,
 in the simulator's ``aero_moment_coeff`` form).
+
+``--velocity-moment``: :func:`velocity_moment` of every real jana flight that moves, from the rotor speeds and
+through the torque path (:func:`velocity_moments`).
 
 ``--rates``: the rate models of :func:`benchmarks.pwa._rate_rows` (constant predictor, ARX, physics, physics
 with the disturbance state, latest gyro sample, quadid) on the real jana05 held back (trained on jana00, jana02,
@@ -175,7 +178,8 @@ def flight_statistics(path: Path, skip_s: float = 0.0) -> dict[str, Any]:
                     "slow_torque_rms_unm": (1e6 * _band_rms(torque, fs, ((0.1, 1.0),), 4096)[0]).tolist()})
         uvw = body_velocity(s.to_frame().loc[rows].astype(float))
         if uvw is not None:
-            out["velocity_moment_unm_per_mps"] = [None if k is None else 1e6 * k for k in velocity_moment(torque, uvw, fs)]
+            out["velocity_moment_unm_per_mps"] = [None if k is None else 1e6 * k
+                                                  for k in velocity_moment(torque, uvw, fs)]
     return out
 
 
@@ -279,6 +283,46 @@ def rate_models(data: Path, folder: Path) -> dict[str, Any]:
     return out
 
 
+#: ``--velocity-moment``: the real flights whose four rotor speeds are good, and those whose motor 1 the torque path
+#: takes from its PWM (its channel drops out and misreads), and the flights the torque path's vehicle is identified on.
+VM_ROTOR_SPEEDS, VM_LATER, VM_VEHICLE = ("jana00", "jana02", "jana11"), ("jana24", "jana27", "jana30"), \
+    ("jana00", "jana02", "jana05", "jana11")
+
+
+def velocity_moments(data: Path) -> dict[str, dict[str, list[float | None]]]:
+    """:func:`velocity_moment` [uN m per m/s] of the real jana flights that move: from the four rotor speeds
+    (``rotor_speeds``, as :func:`flight_statistics`), and through the torque path ``quadid run`` uses
+    (``torque_path``: the vehicle of ``models/vehicle-cf21-jana.json`` identified on :data:`VM_VEHICLE`, its
+    thrust coefficient and arm, motor 1 of :data:`VM_LATER` from its PWM; the usable rows at 100 Hz)."""
+    from ident.pwa.rates import RATE_DT, rate_data
+    from ident.vehicle.description import load_vehicle
+    from quadid.pipeline.rates import rate_vehicle
+
+    usd = data / "flights" / "usd"
+    out: dict[str, dict[str, list[float | None]]] = {"rotor_speeds": {}, "torque_path": {}}
+    for name in VM_ROTOR_SPEEDS:
+        out["rotor_speeds"][name] = flight_statistics(usd / name)["velocity_moment_unm_per_mps"]
+    given = load_vehicle(REPO / "models" / "vehicle-cf21-jana.json")
+    vehicle = rate_vehicle([read_log(str(usd / n)) for n in VM_VEHICLE], given, CF21_NOMINAL)
+    for name in VM_ROTOR_SPEEDS + VM_LATER:
+        frame = rate_data([read_log(str(usd / name))], vehicle.description, dt=RATE_DT,
+                          torque_delay=vehicle.torque_delay).frame
+        frame = frame[frame["usable"].to_numpy(dtype=bool)]
+        k = velocity_moment(frame[["tau_phi", "tau_theta", "tau_psi"]].to_numpy(), frame[["u", "v", "w"]].to_numpy(),
+                            1.0 / RATE_DT)
+        out["torque_path"][name] = [None if x is None else 1e6 * x for x in k]
+    return out
+
+
+def _velocity_moment_table(moments: dict[str, dict[str, list[float | None]]]) -> str:
+    lines = ["velocity moment of the real flights (k_phi, k_theta, k_psi) [uN m per m/s], "
+             f"JANA_DISTURBANCES {', '.join(f'{1e6 * k:.0f}' for k in JANA_DISTURBANCES.aero_moment_coeff)}"]
+    for path, flights in moments.items():
+        lines.append(f"  {path:14s}" + "; ".join(
+            f"{n} " + ", ".join("n/a" if x is None else f"{x:.0f}" for x in k) for n, k in flights.items()))
+    return "\n".join(lines)
+
+
 def _rate_table(rates: dict[str, Any]) -> str:
     lines = ["held-back spin flight: constant predictor [rad/s] and every model's error / constant at 1, 10, 50 steps",
              f"  {'model':22s}" + "".join(f"{n:>24s}" for n in rates)]
@@ -310,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--rates", action="store_true",
                         help="also the rate models on the real jana05 held back and on a simulated spin flight")
+    parser.add_argument("--velocity-moment", action="store_true",
+                        help="also the velocity moment of every real jana flight that moves (about 1 min)")
     args = parser.parse_args(argv)
     doc: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -329,6 +375,10 @@ def main(argv: list[str] | None = None) -> int:
                     if "error" in stats:
                         print(f"  {name}: {stats['error']}")
                 print("  simulation CPU [s]: " + ", ".join(f"{k} {v:.1f}" for k, v in cpu.items()) + "\n")
+        if args.velocity_moment:
+            doc["velocity_moment_unm_per_mps"] = velocity_moments(args.data)
+            if not args.json:
+                print(_velocity_moment_table(doc["velocity_moment_unm_per_mps"]) + "\n")
         if args.rates:
             with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
                 doc["rate_models"] = rate_models(args.data, Path(tmp))

@@ -37,5 +37,6 @@ def test_the_simulated_jana_vehicle_has_the_real_figure_eights_velocity_moment(s
     assert np.all(np.abs(k[:, :2] / coeffs[:2] - 1.0) < 0.1), k
     assert np.median(k[:, 2]) == pytest.approx(coeffs[2], rel=0.1), k
     # the slow torques it makes on the simulated figure eight: roll and pitch within 10 % of jana02's
-    sim, jana02 = np.array(simulated_figure_eight["slow_torque_rms_unm"]), np.array(real["jana02"]["slow_torque_rms_unm"])
+    sim = np.array(simulated_figure_eight["slow_torque_rms_unm"])
+    jana02 = np.array(real["jana02"]["slow_torque_rms_unm"])
     assert np.all(np.abs(sim[:2] / jana02[:2] - 1.0) < 0.1), (sim, jana02)

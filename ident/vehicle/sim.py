@@ -299,7 +299,8 @@ class Disturbances:
     def moment(self, uvw: np.ndarray) -> np.ndarray:
         """Outside moment [N m] at body velocities ``uvw`` [m/s]."""
         k_phi, k_theta, k_psi = self.aero_moment_coeff
-        return np.array([-k_phi * uvw[1], k_theta * uvw[0], -k_psi * uvw[1]]) + np.asarray(self.moment_offset, dtype=float)
+        offset = np.asarray(self.moment_offset, dtype=float)
+        return np.array([-k_phi * uvw[1], k_theta * uvw[0], -k_psi * uvw[1]]) + offset
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON representation."""
