@@ -253,8 +253,8 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: _Design, held
     from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
     from quadid.pipeline.rates import TARGET_RATIOS, RateDesign, baseline_errors, flight_ratios, target_block
 
-    X, Y, seg, regressors, outputs, dt = data[:6]
-    Xh, Yh, segh = held[:3]
+    X, Y, seg, regressors, outputs, dt = data.X, data.Y, data.segment, data.regressors, data.outputs, data.dt
+    Xh, Yh, segh = held.X, held.Y, held.segment
     shape, plain = shape_columns(regressors), unshaped_columns(regressors)
     model, Xm, simulator = fit.model, Xh[:, plain], fit.model
     if args.refine:
@@ -325,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         data = _design(args.data, args)
         held = _design(args.validate, args) if args.validate else None
-    X, Y, seg, regressors, outputs, dt = data[:6]
+    X, Y, seg, regressors, outputs, dt = data.X, data.Y, data.segment, data.regressors, data.outputs, data.dt
     # the regions and the clustering never see the rates preset's block shape
     plain = unshaped_columns(regressors) if args.preset == "rates" else list(range(len(regressors)))
     Xv, Yv = (held.X[:, plain], held.Y) if held else (None, None)
