@@ -9,7 +9,13 @@ frame's vibration on the gyro and the firmware's 80 Hz gyro low-pass, fitted to 
 
 * ``jana02`` (a fast figure eight at 0.25 m, about 1 m x 0.45 m in 5 s): ``figure8``, amplitude 0.95 m,
   period 5 s, 10 s;
-* ``jana05`` (hover at 0.5 m yawing at about -135 deg/s with the firmware's PID): ``yaw-spin``, 20 s.
+* ``jana05`` (hover at 0.5 m yawing at about -135 deg/s with the firmware's PID): ``yaw-spin``, 20 s;
+* ``jana11`` (two laps of a circle of 0.28 m at 0.5 m in about 3 s each, 0.6 m/s, with the firmware's PID):
+  ``circle``, radius 0.28 m, period 3 s, 10 s.
+
+jana02's controller is not stated; its yaw PWM does not carry the yaw PID's D term (the statistic below), as
+jana00's (controller 6, the firmware's out-of-tree slot) does not and every flight flown by the PID does, so the
+moving flight flown by the PID that the simulator's firmware flies is jana11.
 
 Each is flown by three controllers (and a fourth column, ``fw-no-noise``: ``firmware-pid`` on the vehicle
 without the random moments, the vibration and the gyro low-pass, the simulator before them): ``paper`` (the
@@ -84,7 +90,8 @@ REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data"
 #: Real log -> (scenario, keyword arguments of make_scenario, duration [s]).
 FLIGHTS = {"jana02": ("figure8", {"amplitude": 0.95, "period": 5.0}, 10.0),
-           "jana05": ("yaw-spin", {}, 20.0)}
+           "jana05": ("yaw-spin", {}, 20.0),
+           "jana11": ("circle", {"amplitude": 0.28, "period": 3.0}, 10.0)}
 #: Frequency bands of the gyro statistics [Hz].
 GYRO_BANDS = ((5.0, 20.0), (20.0, 80.0), (120.0, 250.0))
 #: Simulated rows left out at the start [s] (hover and ramp-in).

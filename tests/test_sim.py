@@ -11,6 +11,7 @@ from scipy import signal
 
 from ident.rotor.battery import BatteryParams
 from ident.vehicle.control import design_rate
+from ident.vehicle.scenarios import SETTLE_S, make_scenario
 from ident.rotor.motors import CF21_THRUST_CUBIC, PWM_MAX, MotorParams
 from ident.logs.readers import read_log
 from ident.logs.schema import G0
@@ -165,6 +166,25 @@ def test_figure8_tracks_and_plus_frame_flies():
     assert plus.vehicle.params.config == "+"
     roll = plus.truth.roll[(plus.truth.t > 2.7) & (plus.truth.t < 3.0)]
     assert roll.mean() == pytest.approx(np.radians(10), abs=np.radians(1.5))
+
+
+def test_the_firmware_flies_the_circle_of_its_scenario():
+    """The circle (jana11's: 0.28 m in 3 s) through the start, its feed-forward the path's derivatives."""
+    scenario = make_scenario("circle", 10.0, amplitude=0.28, period=3.0)
+    t = 5.3  # past the 2 s ramp-in
+    sp = scenario.setpoint(t)
+    w = 2 * np.pi / 3.0
+    tau = t - SETTLE_S
+    np.testing.assert_allclose(sp.position[:2], [0.28 * (np.cos(w * tau) - 1), 0.28 * np.sin(w * tau)], atol=1e-9)
+    np.testing.assert_allclose(sp.velocity[:2], [-0.28 * w * np.sin(w * tau), 0.28 * w * np.cos(w * tau)], rtol=1e-5)
+    np.testing.assert_allclose(sp.acceleration[:2], -w**2 * np.array(sp.position[:2]) - [w**2 * 0.28, 0], atol=1e-3)
+    with pytest.raises(ValueError, match="period"):
+        make_scenario("hover", period=3.0)
+    r = simulate_flight(scenario, seed=2, controller="firmware-pid")
+    lap = r.truth[(r.truth.t > 4.5) & (r.truth.t < 7.5)]  # one lap between the ramps
+    radius = np.hypot(lap.pos_n + 0.28, lap.pos_e)
+    assert radius.mean() == pytest.approx(0.28, rel=0.05) and radius.std() < 0.02
+    assert np.median(np.hypot(lap.vel_n, lap.vel_e)) == pytest.approx(0.28 * w, rel=0.1)
 
 
 def test_thrust_stand_sweep():

@@ -12,7 +12,9 @@ random phases on disjoint frequency sets per axis; ``"figure8"`` follows a
 lemniscate ``p_n = A sin(w t)``, ``p_e = A/2 sin(2 w t)`` with velocity and
 acceleration feed-forward; ``"figure8-multisine"`` adds small rate multisines
 to it (the in-band excitation that real flights have and an ideal figure
-eight lacks); ``"yaw-spin"`` holds the position while the yaw set point turns
+eight lacks); ``"circle"`` flies a circle of radius ``A`` through the start,
+``p_n = A (cos(w t) - 1)``, ``p_e = A sin(w t)``, with the same feed-forward
+and ramps (the real jana11 flight: 0.28 m in about 3 s); ``"yaw-spin"`` holds the position while the yaw set point turns
 at a constant rate (-135 deg/s by default, as the real jana05 flight),
 ramped in and out over 1 s. Excitations start after ``SETTLE_S`` of hover
 and fade in and out over 0.5 s.
@@ -40,8 +42,11 @@ SCENARIOS: dict[str, float] = {
     "multisine": 20.0,
     "figure8": 20.0,
     "figure8-multisine": 20.0,
+    "circle": 20.0,
     "yaw-spin": 20.0,
 }
+#: The scenarios that follow a path in the horizontal plane, with a ``period``.
+PATH_SCENARIOS = ("figure8", "figure8-multisine", "circle")
 #: Yaw rate of ``"yaw-spin"`` [rad/s] (the real jana05 flight turns at about -135 deg/s, FRD).
 YAW_SPIN_RATE = float(np.radians(-135.0))
 #: Yaw amplitude of ``"chirp"`` relative to roll and pitch. The firmware's yaw rate loop (kp 120 against 250 on
@@ -125,9 +130,10 @@ def make_scenario(
         ``"rate-steps"``, ``"multisine"`` (yaw gets half) and ``"chirp"`` (yaw
         gets :data:`CHIRP_YAW_SHARE` of it),
         angle [rad] for ``"attitude-steps"``, lemniscate size [m] for
-        ``"figure8"``, yaw rate [rad/s] for ``"yaw-spin"``.
+        ``"figure8"``, radius [m] for ``"circle"``, yaw rate [rad/s] for ``"yaw-spin"``.
     period
-        Period of the lemniscate [s] (``"figure8"``, ``"figure8-multisine"``; default 8).
+        Period of the lemniscate or the circle [s] (``"figure8"``, ``"figure8-multisine"``, ``"circle"``;
+        default 8).
 
     Raises
     ------
@@ -140,8 +146,8 @@ def make_scenario(
     T = float(SCENARIOS[name] if duration is None else duration)
     if not T > 0:
         raise ValueError(f"scenario duration must be positive, got {duration}")
-    if period is not None and (not name.startswith("figure8") or not period > 0):
-        raise ValueError(f"a period > 0 is for the figure-eight scenarios, got {period} for {name!r}")
+    if period is not None and (name not in PATH_SCENARIOS or not period > 0):
+        raise ValueError(f"a period > 0 is for the scenarios {', '.join(PATH_SCENARIOS)}, got {period} for {name!r}")
     home = (0.0, 0.0, HOVER_HEIGHT)
     end = T - 0.5
 
@@ -225,20 +231,22 @@ def make_scenario(
 
         return Scenario(name, T, multisine, f"rate multisines rms {A / np.sqrt(2):.2f} rad/s on disjoint 0.25 Hz grids up to 8 Hz, position hold")
 
-    # figure8 and figure8-multisine
+    # the path scenarios: figure8, figure8-multisine and circle
     A = 1.0 if amplitude is None else float(amplitude)
     P = 8.0 if period is None else float(period)
     w8 = 2.0 * np.pi / P
     excite = _multisine(FIGURE8_EXCITATION, seed) if name == "figure8-multisine" else None
 
-    def lemniscate(t: float) -> np.ndarray:
+    def path(t: float) -> np.ndarray:
         s = _window(t, SETTLE_S, end, ramp=2.0)
         tau = max(t - SETTLE_S, 0.0)
+        if name == "circle":
+            return s * A * np.array([np.cos(w8 * tau) - 1.0, np.sin(w8 * tau)])
         return s * np.array([A * np.sin(w8 * tau), 0.5 * A * np.sin(2 * w8 * tau)])
 
-    def figure8(t: float) -> Setpoint:
+    def follow(t: float) -> Setpoint:
         h = 1e-3  # feed-forward by central differences, so the fade-in ramps are included
-        p0, pm, pp = lemniscate(t), lemniscate(t - h), lemniscate(t + h)
+        p0, pm, pp = path(t), path(t - h), path(t + h)
         vel, acc = (pp - pm) / (2 * h), (pp - 2 * p0 + pm) / (h * h)
         w = 0.0 if excite is None else _window(t, SETTLE_S, end)
         return Setpoint(
@@ -249,10 +257,11 @@ def make_scenario(
             **({"rates": excite(t, w)} if w else {}),
         )
 
-    text = f"figure eight {A} m x {A / 2} m, period {P:g} s, at 1 m"
+    text = f"circle of radius {A} m" if name == "circle" else f"figure eight {A} m x {A / 2} m"
+    text += f", period {P:g} s, at 1 m"
     if excite is not None:
         text += f", with rate multisines rms {FIGURE8_EXCITATION / np.sqrt(2):.2f} rad/s up to 8 Hz"
-    return Scenario(name, T, figure8, text)
+    return Scenario(name, T, follow, text)
 
 
 def _multisine(amplitude: float, seed: int) -> Callable[[float, float], tuple[float, float, float]]:

@@ -12,7 +12,7 @@ ROTOR_FAMILIES: tuple[str, ...] = ("quadratic_pwm", "cubic_pwm", "cubic_vmotor",
 PUBLISHED_MAPS: tuple[str, ...] = ("forster2015", "firmware_cf21_legacy")
 #: Keys of :data:`ident.vehicle.scenarios.SCENARIOS`.
 FLIGHT_SCENARIOS: tuple[str, ...] = ("hover", "rate-steps", "attitude-steps", "chirp", "multisine", "figure8",
-                                     "figure8-multisine", "yaw-spin")
+                                     "figure8-multisine", "circle", "yaw-spin")
 #: :data:`ident.vehicle.sim.CONTROLLERS`.
 SIM_CONTROLLERS: tuple[str, ...] = ("paper", "firmware-pid")
 #: Keys of :data:`ident.vehicle.sim.LOG_VARIABLES`.
