@@ -1,0 +1,134 @@
+"""What an exact open-loop rate model can reach on a closed-loop flight, against "the rates stay constant".
+
+On simulated flights of the jana vehicle (:func:`benchmarks.sim_vs_real.jana_vehicle`, with the noise model
+whose slow torques match the real jana05 and figure eights, flown by the firmware's PID) everything is known: the
+true rates, each rotor's thrust, the outside moment (the truth's torque minus the rotors'), the inertia. This
+script rolls Euler's equations out from every 100 Hz row, driven by the true rotor torques, with the outside
+moment taken in four ways, and gives the mean error norm of the rates at 1, 10 and 50 steps (0.01, 0.1, 0.5 s)
+as a ratio to the constant predictor's on the same windows:
+
+* ``known along the window``: the true moment at every step, not a predictor (it checks the rollout: what is
+  left is the integration's error);
+* ``held from the start``: its value at the window's start, held (what a disturbance state does);
+* ``best forecast``: its velocity part from the true body velocity along the window (the velocity given
+  exactly) and its random parts' expectation given their sum at the start, each decaying at its correlation
+  time (the least-squares forecast of a Gauss-Markov moment: nothing before the start tells more);
+* ``none``: no outside moment.
+
+The rates are the true ones, without gyro noise, at start and target, which favours the models. The controller
+answers the outside moment with the rotor torques that the rollout is given, so the rates barely move, while a
+rollout that does not know the moment's change integrates the torque that answers it. Run:
+``python -m benchmarks.rate_bound [--json]`` (about 20 s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+
+import numpy as np
+import pandas as pd
+
+from benchmarks.sim_vs_real import jana_vehicle
+from ident.vehicle.scenarios import make_scenario
+from ident.vehicle.sim import Vehicle, simulate_flight
+
+#: Simulated flights: label -> (scenario, keyword arguments of make_scenario).
+FLIGHTS = {"spin (as jana05)": ("yaw-spin", {}),
+           "circle (as jana11)": ("circle", {"amplitude": 0.28, "period": 3.0}),
+           "figure eight (as jana02)": ("figure8", {"amplitude": 0.95, "period": 5.0})}
+#: Horizons [s].
+HORIZONS_S = (0.01, 0.1, 0.5)
+#: Seconds left out at the start (hover and ramp-in), and spacing of the windows' starts [s].
+SKIP_S, EVERY_S = 3.0, 0.01
+CASES = ("known along the window", "held from the start", "best forecast", "none")
+
+
+def outside_moment(truth: pd.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 3)`` rotor torques and ``(N, 3)`` outside moment [N m] of a flight's ground truth."""
+    thrust = truth[[f"thrust_{i}" for i in range(1, 5)]].to_numpy()
+    rotor = (vehicle.allocation() @ thrust.T).T[:, 1:]
+    return rotor, truth[["tau_phi", "tau_theta", "tau_psi"]].to_numpy() - rotor
+
+
+def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle) -> dict[str, list[float]]:
+    """Each case of :data:`CASES`: the rollouts' mean error norm over the constant predictor's at :data:`HORIZONS_S`.
+
+    Parameters
+    ----------
+    truth
+        A simulated flight's ground truth (:attr:`ident.vehicle.sim.FlightResult.truth`), from its controller rate.
+    vehicle
+        The vehicle that flew it.
+
+    Returns
+    -------
+    dict
+        Case -> ratios, and ``"constant"`` -> the constant predictor's mean error norms [rad/s].
+    """
+    truth = truth[truth.t >= SKIP_S].reset_index(drop=True)
+    dt = float(np.median(np.diff(truth.t)))
+    steps = [max(1, round(h / dt)) for h in HORIZONS_S]
+    H = max(steps)
+    starts = np.arange(0, len(truth) - H, max(1, round(EVERY_S / dt)))
+    J = np.array([vehicle.params.Jx, vehicle.params.Jy, vehicle.params.Jz])
+    w = truth[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()
+    uvw = truth[["u", "v", "w"]].to_numpy()
+    rotor, moment = outside_moment(truth, vehicle)
+    k_phi, k_theta, k_psi = vehicle.disturbances.aero_moment_coeff
+    velocity_part = np.column_stack([-k_phi * uvw[:, 1], k_theta * uvw[:, 0], -k_psi * uvw[:, 1]])
+    noises = vehicle.disturbances.moment_noise
+    variance = np.array([np.square(n.rms) for n in noises])                  # (K, 3)
+    share = variance / np.maximum(variance.sum(axis=0), 1e-300)              # E[part | sum] = share * sum
+    random0 = moment[starts] - velocity_part[starts]
+
+    def forecast(k: int) -> np.ndarray:
+        decay = np.array([np.exp(-k * dt / n.correlation_s) for n in noises])  # (K,)
+        return velocity_part[starts + k] + random0 * (share * decay[:, None]).sum(axis=0)
+
+    cases: dict[str, Callable[[int], np.ndarray]] = {
+        "known along the window": lambda k: moment[starts + k],
+        "held from the start": lambda k: moment[starts],
+        "best forecast": forecast,
+        "none": lambda k: np.zeros((starts.size, 3)),
+    }
+    constant = np.array([np.linalg.norm(w[starts + n] - w[starts], axis=1).mean() for n in steps])
+    out: dict[str, list[float]] = {"constant": constant.tolist()}
+    for name, taken in cases.items():
+        x, errors = w[starts].copy(), []
+        for k in range(H):
+            torque = rotor[starts + k] + taken(k)
+            x = x + dt * (torque - np.cross(x, x * J)) / J
+            if k + 1 in steps:
+                errors.append(np.linalg.norm(x - w[starts + k + 1], axis=1).mean())
+        out[name] = (np.array(errors) / constant).tolist()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the table (or one JSON document)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    vehicle = jana_vehicle()
+    doc = {}
+    for label, (name, kwargs) in FLIGHTS.items():
+        result = simulate_flight(make_scenario(name, 20.0, seed=2, **kwargs), vehicle, seed=2,
+                                 controller="firmware-pid")
+        doc[label] = bound_ratios(result.truth, vehicle)
+    if args.json:
+        print(json.dumps({"horizons_s": list(HORIZONS_S), "flights": doc}))
+        return 0
+    print("exact rigid body, true rotor torques, outside moment taken as below: mean error norm / constant "
+          f"predictor's at {', '.join(f'{h:g}' for h in HORIZONS_S)} s")
+    for label, rows in doc.items():
+        print(f"\n{label}: constant predictor {', '.join(f'{x:.4f}' for x in rows['constant'])} rad/s")
+        for case in CASES:
+            print(f"  {case:<24}" + "".join(f"{x:>9.3f}" for x in rows[case]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
