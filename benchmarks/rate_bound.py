@@ -10,9 +10,10 @@ as a ratio to the constant predictor's on the same windows:
 * ``known along the window``: the true moment at every step, not a predictor (it checks the rollout: what is
   left is the integration's error);
 * ``held from the start``: its value at the window's start, held (what a disturbance state does);
-* ``best forecast``: its velocity part from the true body velocity along the window (the velocity given
-  exactly) and its random parts' expectation given their sum at the start, each decaying at its correlation
-  time (the least-squares forecast of a Gauss-Markov moment: nothing before the start tells more);
+* ``best forecast``: its velocity part (and any constant offset) from the true body velocity along the window
+  (the velocity given exactly) and its random parts' expectation given their sum at the start, each decaying at
+  its correlation time (the least-squares forecast of a Gauss-Markov moment: nothing before the start tells
+  more);
 * ``none``: no outside moment.
 
 The rates are the true ones, without gyro noise, at start and target, which favours the models. The controller
@@ -77,16 +78,18 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle) -> dict[str, list[float]
     w = truth[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()
     uvw = truth[["u", "v", "w"]].to_numpy()
     rotor, moment = outside_moment(truth, vehicle)
-    k_phi, k_theta, k_psi = vehicle.disturbances.aero_moment_coeff
-    velocity_part = np.column_stack([-k_phi * uvw[:, 1], k_theta * uvw[:, 0], -k_psi * uvw[:, 1]])
-    noises = vehicle.disturbances.moment_noise
-    variance = np.array([np.square(n.rms) for n in noises])                  # (K, 3)
+    disturbances = vehicle.disturbances
+    k_phi, k_theta, k_psi = disturbances.aero_moment_coeff
+    steady = (np.column_stack([-k_phi * uvw[:, 1], k_theta * uvw[:, 0], -k_psi * uvw[:, 1]])
+              + np.asarray(disturbances.moment_offset, dtype=float))     # the velocity moment and the offset
+    noises = disturbances.moment_noise
+    variance = np.array([np.square(n.rms) for n in noises]).reshape(-1, 3)   # (K, 3)
     share = variance / np.maximum(variance.sum(axis=0), 1e-300)              # E[part | sum] = share * sum
-    random0 = moment[starts] - velocity_part[starts]
+    random0 = moment[starts] - steady[starts]
 
     def forecast(k: int) -> np.ndarray:
         decay = np.array([np.exp(-k * dt / n.correlation_s) for n in noises])  # (K,)
-        return velocity_part[starts + k] + random0 * (share * decay[:, None]).sum(axis=0)
+        return steady[starts + k] + random0 * (share * decay[:, None]).sum(axis=0)
 
     cases: dict[str, Callable[[int], np.ndarray]] = {
         "known along the window": lambda k: moment[starts + k],

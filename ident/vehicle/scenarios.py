@@ -14,8 +14,8 @@ acceleration feed-forward; ``"figure8-multisine"`` adds small rate multisines
 to it (the in-band excitation that real flights have and an ideal figure
 eight lacks); ``"circle"`` flies a circle of radius ``A`` through the start,
 ``p_n = A (cos(w t) - 1)``, ``p_e = A sin(w t)``, with the same feed-forward
-and ramps (the real jana11 flight: 0.28 m in about 3 s); ``"yaw-spin"`` holds the position while the yaw set point turns
-at a constant rate (-135 deg/s by default, as the real jana05 flight),
+and ramps (the real jana11 flight: 0.28 m in about 3 s); ``"yaw-spin"``
+holds the position while the yaw set point turns at a constant rate (-135 deg/s by default, as the real jana05 flight),
 ramped in and out over 1 s. Excitations start after ``SETTLE_S`` of hover
 and fade in and out over 0.5 s.
 """
@@ -234,15 +234,15 @@ def make_scenario(
     # the path scenarios: figure8, figure8-multisine and circle
     A = 1.0 if amplitude is None else float(amplitude)
     P = 8.0 if period is None else float(period)
-    w8 = 2.0 * np.pi / P
+    w_path = 2.0 * np.pi / P
     excite = _multisine(FIGURE8_EXCITATION, seed) if name == "figure8-multisine" else None
 
     def path(t: float) -> np.ndarray:
         s = _window(t, SETTLE_S, end, ramp=2.0)
         tau = max(t - SETTLE_S, 0.0)
         if name == "circle":
-            return s * A * np.array([np.cos(w8 * tau) - 1.0, np.sin(w8 * tau)])
-        return s * np.array([A * np.sin(w8 * tau), 0.5 * A * np.sin(2 * w8 * tau)])
+            return s * A * np.array([np.cos(w_path * tau) - 1.0, np.sin(w_path * tau)])
+        return s * np.array([A * np.sin(w_path * tau), 0.5 * A * np.sin(2 * w_path * tau)])
 
     def follow(t: float) -> Setpoint:
         h = 1e-3  # feed-forward by central differences, so the fade-in ramps are included
