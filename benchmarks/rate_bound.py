@@ -18,8 +18,10 @@ as a ratio to the constant predictor's on the same windows:
 
 The rates are the true ones, without gyro noise, at start and target, which favours the models. The controller
 answers the outside moment with the rotor torques that the rollout is given, so the rates barely move, while a
-rollout that does not know the moment's change integrates the torque that answers it. Run:
-``python -m benchmarks.rate_bound [--json]`` (about 20 s).
+rollout that does not know the moment's change integrates the torque that answers it. ``--scaled`` also tries
+every torque gain of :data:`GAINS` and damping rate of :data:`DAMPINGS` (the moment held or forecast) and gives
+per flight the rollout best at 0.5 s. Run: ``python -m benchmarks.rate_bound [--scaled] [--json]`` (25 s; 40 s
+with ``--scaled``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ HORIZONS_S = (0.01, 0.1, 0.5)
 #: Seconds left out at the start (hover and ramp-in), and spacing of the windows' starts [s].
 SKIP_S, EVERY_S = 3.0, 0.01
 CASES = ("known along the window", "held from the start", "best forecast", "none")
+#: ``--scaled``: the torque gains and damping rates [1/s] of the rollouts tried.
+GAINS, DAMPINGS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15), (0.0, 2.0, 5.0, 10.0, 20.0, 40.0)
 
 
 def outside_moment(truth: pd.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
@@ -54,7 +58,8 @@ def outside_moment(truth: pd.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, n
     return rotor, truth[["tau_phi", "tau_theta", "tau_psi"]].to_numpy() - rotor
 
 
-def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle) -> dict[str, list[float]]:
+def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0,
+                 damping: float = 0.0) -> dict[str, list[float]]:
     """Each case of :data:`CASES`: the rollouts' mean error norm over the constant predictor's at :data:`HORIZONS_S`.
 
     Parameters
@@ -63,6 +68,10 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle) -> dict[str, list[float]
         A simulated flight's ground truth (:attr:`ident.vehicle.sim.FlightResult.truth`), from its controller rate.
     vehicle
         The vehicle that flew it.
+    gain
+        Factor on the torques (rotors' and outside moment) in the rollout: 1 is the rigid body.
+    damping
+        Damping rate added to every rate in the rollout [1/s]: 0 is the rigid body.
 
     Returns
     -------
@@ -103,7 +112,7 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle) -> dict[str, list[float]
         x, errors = w[starts].copy(), []
         for k in range(H):
             torque = rotor[starts + k] + taken(k)
-            x = x + dt * (torque - np.cross(x, x * J)) / J
+            x = x + dt * ((gain * torque - np.cross(x, x * J)) / J - damping * x)
             if k + 1 in steps:
                 errors.append(np.linalg.norm(x - w[starts + k + 1], axis=1).mean())
         out[name] = (np.array(errors) / constant).tolist()
@@ -114,15 +123,25 @@ def main(argv: list[str] | None = None) -> int:
     """Print the table (or one JSON document)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--scaled", action="store_true",
+                        help="also the rollouts with every torque gain of GAINS and damping of DAMPINGS, the moment "
+                             "held or forecast: the best at 0.5 s per flight")
     args = parser.parse_args(argv)
     vehicle = jana_vehicle()
-    doc = {}
+    doc: dict[str, dict] = {}
+    scaled: dict[str, dict] = {}
     for label, (name, kwargs) in FLIGHTS.items():
-        result = simulate_flight(make_scenario(name, 20.0, seed=2, **kwargs), vehicle, seed=2,
-                                 controller="firmware-pid")
-        doc[label] = bound_ratios(result.truth, vehicle)
+        truth = simulate_flight(make_scenario(name, 20.0, seed=2, **kwargs), vehicle, seed=2,
+                                controller="firmware-pid").truth
+        doc[label] = bound_ratios(truth, vehicle)
+        if args.scaled:
+            tried = [(ratios[case], gain, damping, case) for gain in GAINS for damping in DAMPINGS
+                     for ratios in [bound_ratios(truth, vehicle, gain, damping)]
+                     for case in ("held from the start", "best forecast")]
+            ratios, gain, damping, case = min(tried, key=lambda row: row[0][-1])
+            scaled[label] = {"ratio_to_constant": ratios, "gain": gain, "damping_per_s": damping, "moment": case}
     if args.json:
-        print(json.dumps({"horizons_s": list(HORIZONS_S), "flights": doc}))
+        print(json.dumps({"horizons_s": list(HORIZONS_S), "flights": doc, **({"scaled": scaled} if scaled else {})}))
         return 0
     print("exact rigid body, true rotor torques, outside moment taken as below: mean error norm / constant "
           f"predictor's at {', '.join(f'{h:g}' for h in HORIZONS_S)} s")
@@ -130,6 +149,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{label}: constant predictor {', '.join(f'{x:.4f}' for x in rows['constant'])} rad/s")
         for case in CASES:
             print(f"  {case:<24}" + "".join(f"{x:>9.3f}" for x in rows[case]))
+    if scaled:
+        print("\nthe best at 0.5 s over torque gains and damping rates (--scaled):")
+        for label, best in scaled.items():
+            print(f"  {label:<26}" + "".join(f"{x:>9.3f}" for x in best["ratio_to_constant"])
+                  + f"   gain x{best['gain']:g}, damping {best['damping_per_s']:g} 1/s, moment {best['moment']}")
     return 0
 
 
