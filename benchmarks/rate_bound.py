@@ -19,8 +19,10 @@ as a ratio to the constant predictor's on the same windows:
 The rates are the true ones, without gyro noise, at start and target, which favours the models. The controller
 answers the outside moment with the rotor torques that the rollout is given, so the rates barely move, while a
 rollout that does not know the moment's change integrates the torque that answers it. ``--scaled`` also tries
-every torque gain of :data:`GAINS` and damping rate of :data:`DAMPINGS` (the moment held or forecast) and gives
-per flight the rollout best at 0.5 s. Run: ``python -m benchmarks.rate_bound [--scaled] [--json]`` (25 s; 40 s
+every torque gain of :data:`GAINS`, roll and pitch damping rate of :data:`DAMPINGS` and yaw damping rate of
+:data:`YAW_DAMPINGS` (the moment held or forecast) and gives per flight the rollout best at 0.5 s, and the one
+setting whose worst ratio over the three flights and the three horizons is least (for each way of taking the
+moment). Run: ``python -m benchmarks.rate_bound [--scaled] [--json]`` (25 s; 40 s
 with ``--scaled``).
 """
 
@@ -29,10 +31,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pandas as pd
+from numpy.typing import ArrayLike
 
 from benchmarks.sim_vs_real import jana_vehicle
 from ident.vehicle.scenarios import make_scenario
@@ -47,8 +50,11 @@ HORIZONS_S = (0.01, 0.1, 0.5)
 #: Seconds left out at the start (hover and ramp-in), and spacing of the windows' starts [s].
 SKIP_S, EVERY_S = 3.0, 0.01
 CASES = ("known along the window", "held from the start", "best forecast", "none")
-#: ``--scaled``: the torque gains and damping rates [1/s] of the rollouts tried.
-GAINS, DAMPINGS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15), (0.0, 2.0, 5.0, 10.0, 20.0, 40.0)
+#: ``--scaled``: the torque gains, the roll and pitch damping rates and the yaw damping rates [1/s] tried.
+GAINS = (1.0, 0.75, 0.5, 0.35, 0.25, 0.15)
+DAMPINGS, YAW_DAMPINGS = (0.0, 2.0, 5.0, 10.0, 20.0, 40.0), (0.0, 2.0, 5.0)
+#: ``--scaled``: the ways of taking the outside moment tried.
+SCALED_CASES = ("held from the start", "best forecast")
 
 
 def outside_moment(truth: pd.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray]:
@@ -58,8 +64,8 @@ def outside_moment(truth: pd.DataFrame, vehicle: Vehicle) -> tuple[np.ndarray, n
     return rotor, truth[["tau_phi", "tau_theta", "tau_psi"]].to_numpy() - rotor
 
 
-def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0,
-                 damping: float = 0.0) -> dict[str, list[float]]:
+def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0, damping: ArrayLike = 0.0,
+                 cases: Sequence[str] = CASES) -> dict[str, list[float]]:
     """Each case of :data:`CASES`: the rollouts' mean error norm over the constant predictor's at :data:`HORIZONS_S`.
 
     Parameters
@@ -71,12 +77,15 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0,
     gain
         Factor on the torques (rotors' and outside moment) in the rollout: 1 is the rigid body.
     damping
-        Damping rate added to every rate in the rollout [1/s]: 0 is the rigid body.
+        Damping rate added to the rates in the rollout [1/s], one or per axis (roll, pitch, yaw): 0 is the rigid
+        body.
+    cases
+        The ways of taking the outside moment, of :data:`CASES`.
 
     Returns
     -------
     dict
-        Case -> ratios, and ``"constant"`` -> the constant predictor's mean error norms [rad/s].
+        Each case of ``cases`` -> ratios, and ``"constant"`` -> the constant predictor's mean error norms [rad/s].
     """
     truth = truth[truth.t >= SKIP_S].reset_index(drop=True)
     dt = float(np.median(np.diff(truth.t)))
@@ -100,7 +109,7 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0,
         decay = np.array([np.exp(-k * dt / n.correlation_s) for n in noises])  # (K,)
         return steady[starts + k] + random0 * (share * decay[:, None]).sum(axis=0)
 
-    cases: dict[str, Callable[[int], np.ndarray]] = {
+    moments: dict[str, Callable[[int], np.ndarray]] = {
         "known along the window": lambda k: moment[starts + k],
         "held from the start": lambda k: moment[starts],
         "best forecast": forecast,
@@ -108,7 +117,9 @@ def bound_ratios(truth: pd.DataFrame, vehicle: Vehicle, gain: float = 1.0,
     }
     constant = np.array([np.linalg.norm(w[starts + n] - w[starts], axis=1).mean() for n in steps])
     out: dict[str, list[float]] = {"constant": constant.tolist()}
-    for name, taken in cases.items():
+    damping = np.broadcast_to(np.asarray(damping, dtype=float), (3,))
+    for name in cases:
+        taken = moments[name]
         x, errors = w[starts].copy(), []
         for k in range(H):
             torque = rotor[starts + k] + taken(k)
@@ -124,22 +135,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--scaled", action="store_true",
-                        help="also the rollouts with every torque gain of GAINS and damping of DAMPINGS, the moment "
-                             "held or forecast: the best at 0.5 s per flight")
+                        help="also the rollouts with every torque gain of GAINS, roll and pitch damping of DAMPINGS "
+                             "and yaw damping of YAW_DAMPINGS, the moment held or forecast: per flight the best at "
+                             "0.5 s, and the one setting whose worst ratio over the flights and horizons is least")
     args = parser.parse_args(argv)
     vehicle = jana_vehicle()
     doc: dict[str, dict] = {}
-    scaled: dict[str, dict] = {}
+    tried: dict[tuple, dict[str, list[float]]] = {}
     for label, (name, kwargs) in FLIGHTS.items():
         truth = simulate_flight(make_scenario(name, 20.0, seed=2, **kwargs), vehicle, seed=2,
                                 controller="firmware-pid").truth
         doc[label] = bound_ratios(truth, vehicle)
         if args.scaled:
-            tried = [(ratios[case], gain, damping, case) for gain in GAINS for damping in DAMPINGS
-                     for ratios in [bound_ratios(truth, vehicle, gain, damping)]
-                     for case in ("held from the start", "best forecast")]
-            ratios, gain, damping, case = min(tried, key=lambda row: row[0][-1])
-            scaled[label] = {"ratio_to_constant": ratios, "gain": gain, "damping_per_s": damping, "moment": case}
+            for gain in GAINS:
+                for damping in DAMPINGS:
+                    for yaw in YAW_DAMPINGS:
+                        ratios = bound_ratios(truth, vehicle, gain, (damping, damping, yaw), SCALED_CASES)
+                        for case in SCALED_CASES:
+                            tried.setdefault((gain, damping, yaw, case), {})[label] = ratios[case]
+    scaled = _scaled(tried) if tried else {}
     if args.json:
         print(json.dumps({"horizons_s": list(HORIZONS_S), "flights": doc, **({"scaled": scaled} if scaled else {})}))
         return 0
@@ -150,11 +164,37 @@ def main(argv: list[str] | None = None) -> int:
         for case in CASES:
             print(f"  {case:<24}" + "".join(f"{x:>9.3f}" for x in rows[case]))
     if scaled:
-        print("\nthe best at 0.5 s over torque gains and damping rates (--scaled):")
-        for label, best in scaled.items():
-            print(f"  {label:<26}" + "".join(f"{x:>9.3f}" for x in best["ratio_to_constant"])
-                  + f"   gain x{best['gain']:g}, damping {best['damping_per_s']:g} 1/s, moment {best['moment']}")
+        print("\nscaled rollouts (--scaled): per flight the best at 0.5 s, then the best setting for all three")
+        for label, best in scaled["per_flight"].items():
+            print(f"  {label:<26}" + "".join(f"{x:>9.3f}" for x in best["ratio_to_constant"]) + f"   {_setting(best)}")
+        for common in scaled["common"].values():
+            print(f"  one setting: {_setting(common)}")
+            for label, ratios in common["ratio_to_constant"].items():
+                print(f"    {label:<24}" + "".join(f"{x:>9.3f}" for x in ratios))
     return 0
+
+
+def _scaled(tried: dict[tuple, dict[str, list[float]]]) -> dict[str, dict]:
+    """Per flight the setting best at 0.5 s, and per way of taking the moment the setting whose worst ratio over
+    every flight and horizon is least."""
+    def setting(key: tuple) -> dict:
+        gain, damping, yaw, case = key
+        return {"gain": gain, "damping_per_s": [damping, damping, yaw], "moment": case}
+
+    per_flight = {}
+    for label in FLIGHTS:
+        key = min(tried, key=lambda k: tried[k][label][-1])
+        per_flight[label] = {"ratio_to_constant": tried[key][label], **setting(key)}
+    common = {}
+    for case in SCALED_CASES:
+        key = min((k for k in tried if k[3] == case), key=lambda k: max(max(r) for r in tried[k].values()))
+        common[case] = {"ratio_to_constant": tried[key], **setting(key)}
+    return {"per_flight": per_flight, "common": common}
+
+
+def _setting(row: dict) -> str:
+    return (f"gain x{row['gain']:g}, damping {', '.join(f'{d:g}' for d in row['damping_per_s'])} 1/s, "
+            f"moment {row['moment']}")
 
 
 if __name__ == "__main__":
