@@ -33,8 +33,8 @@ Models (every one gets only the state at ``i`` and the rotor speeds):
 * ``quadid``: the physically constrained PWA rate model (:mod:`ident.pwa.refine`)
   with the body velocity as a regressor (rotor drag and blade flapping), the
   velocity and attitude predicted along the window from the state at ``i``
-  by the rigid body's translational equations (thrust from the rotor speeds,
-  linear drag fitted on the training flights); no disturbance state, since the
+  by the rigid body's translational equations (:class:`ident.pwa.translation.PredictedVelocity`; thrust
+  from the rotor speeds, linear drag fitted on the training flights); no disturbance state, since the
   protocol gives no measurements before ``i``. Each mode's torque gain is
   ``lambda dt / J'``: ``J'`` within 0.5-2x the inertia quadid's band-limited
   estimator finds on the training flights (:func:`identified_inertia`),
@@ -67,13 +67,13 @@ from ident.logs.readers import read_log
 from ident.metrics import HORIZONS, horizon_table
 from ident.pwa.baselines import ConstantRates, PhysicsRates, fit_arx
 from ident.pwa.fit import identify_pwa
-from ident.pwa.model import PWAModel
 from ident.pwa.rates import BODY_VELOCITY, RATE_OUTPUTS, RATE_REGRESSORS, rate_data, rate_design
 from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes, torque_reliability
+from ident.pwa.translation import PredictedVelocity, Translation, fit_translation
 from ident.rotor.map import published_map
 from ident.vehicle.description import VehicleDescription
 from ident.vehicle.inertia import estimate_inertia
-from ident.vehicle.quadrotor import QuadrotorParams, quaternion_to_rotation
+from ident.vehicle.quadrotor import QuadrotorParams
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "flights" / "nanodrone"
 TEST = ("square_20251017_run4", "random1_20251017_run2", "random2_20251017_run2", "multisine_20251017_run2")
@@ -135,79 +135,30 @@ def _stack(flights: list[Flight], usable_only: bool = False) -> tuple[np.ndarray
     return X[keep], Y[keep], seg[keep]
 
 
-@dataclass(frozen=True)
-class Translation:
-    """Body-frame translational equations: ``v' = -omega x v + (0, 0, -s F / m) + R^T g - k_d v`` (FRD, NED)."""
-
-    thrust_scale: float
-    drag: np.ndarray
-    mass: float = BENCHMARK_PARAMS.m
-    g: float = BENCHMARK_PARAMS.g
-
-    def gravity(self, quat: np.ndarray) -> np.ndarray:
-        return np.einsum("nij,i->nj", quaternion_to_rotation(quat), np.array([0.0, 0.0, self.g]))
-
-    def acceleration(self, w: np.ndarray, v: np.ndarray, quat: np.ndarray, thrust: np.ndarray) -> np.ndarray:
-        a = -np.cross(w, v) + self.gravity(quat) - self.drag * v
-        a[:, 2] -= self.thrust_scale * thrust / self.mass
-        return a
-
-
-def fit_translation(flights: list[Flight]) -> Translation:
-    """Thrust scale and linear drag per axis by least squares on the measured body-frame velocity changes
-    (the usable rows)."""
-    rows_a, rows_v, rows_f = [], [], []
-    probe = Translation(0.0, np.zeros(3))
+def fit_flight_translation(flights: list[Flight]) -> Translation:
+    """Thrust scale and linear drag per axis (:func:`ident.pwa.translation.fit_translation`) on the flights'
+    measured body-frame velocity changes between usable rows."""
+    parts, offset = [], 0
     for f in flights:
-        keep = f.usable[:-1]
-        w, v = f.X[:-1, :3], f.X[:-1, 6:9]
-        rest = (f.X[1:, 6:9] - v) / DT - probe.acceleration(w, v, f.quat[:-1], f.thrust[:-1])
-        rows_a.append(rest[keep])
-        rows_v.append(v[keep])
-        rows_f.append(f.thrust[:-1][keep])
-    a, v, F = np.vstack(rows_a), np.vstack(rows_v), np.concatenate(rows_f)
-    kd = np.array([-np.linalg.lstsq(v[:, [i]], a[:, i], rcond=None)[0][0] for i in range(2)])
-    sz, kz = np.linalg.lstsq(np.c_[-F / probe.mass, -v[:, 2]], a[:, 2], rcond=None)[0]
-    return Translation(float(sz), np.r_[kd, kz])
+        segment = offset + np.cumsum(np.r_[0, ~f.usable[:-1]])  # rows k, k + 1 share a segment iff usable[k]
+        parts.append((f.X[:, :3], f.X[:, 6:9], f.quat, f.thrust, segment))
+        offset = int(segment[-1]) + 1
+    w, v, quat, thrust, segment = (np.concatenate(c) for c in zip(*parts))
+    return fit_translation(w, v, quat, thrust, segment, BENCHMARK_PARAMS.m, DT)
 
 
-class FullState:
-    """A rate model with body-velocity regressors, run on the benchmark's protocol.
-
-    From the state at a window's start (rates, body velocity, attitude) and the
-    rotor speeds along it, the rates come from ``model``, the velocity and
-    attitude from :class:`Translation` and the quaternion kinematics (explicit
-    steps of ``dt``); nothing measured after the start is used but the rotor
-    speeds (torques and thrust).
-    """
-
-    def __init__(self, model: PWAModel, translation: Translation) -> None:
-        self.model = model
-        self.translation = translation
-
-    def windows(self, flight: Flight, starts: np.ndarray, horizon: int) -> np.ndarray:
-        """``(B, horizon, 3)`` predicted rates at steps 1 .. horizon of each window."""
-        w, v, q = flight.X[starts, :3].copy(), flight.X[starts, 6:9].copy(), flight.quat[starts].copy()
-        out = np.empty((starts.size, horizon, 3))
-        for t in range(horizon):
-            rows = starts + t
-            phi = np.hstack([w, flight.X[rows, 3:6], v])
-            w_next = self.model.predict(phi)
-            v = v + DT * self.translation.acceleration(w, v, q, flight.thrust[rows])
-            e0, e = q[:, :1], q[:, 1:]
-            q = q + DT * 0.5 * np.hstack([-np.sum(e * w, axis=1, keepdims=True), e0 * w + np.cross(e, w)])
-            q /= np.linalg.norm(q, axis=1, keepdims=True)
-            w = w_next
-            out[:, t] = w
-        return out
+def _rows(flight: Flight) -> np.ndarray:
+    """The regressor rows of a :class:`ident.pwa.translation.PredictedVelocity`: the flight's, its thrust and attitude."""
+    return np.hstack([flight.X, flight.thrust[:, None], flight.quat])
 
 
-def _full_state_errors(sim: FullState, flights: list[Flight], horizons=HORIZONS) -> np.ndarray:
+def _full_state_errors(sim: PredictedVelocity, flights: list[Flight], horizons=HORIZONS) -> np.ndarray:
     H = max(horizons)
     norms = [[] for _ in horizons]
     for f in flights:
+        rows = _rows(f)
         starts = np.arange(len(f.X) - H + 1)
-        pred = sim.windows(f, starts, H)
+        pred = sim.simulate(rows[starts], rows[starts[:, None] + np.arange(1, H)[None, :]])
         for j, h in enumerate(horizons):
             norms[j].append(np.linalg.norm(pred[:, h - 1] - f.Y[starts + h - 1], axis=1))
     return np.array([np.concatenate(n).mean() for n in norms])
@@ -244,7 +195,7 @@ def identified_inertia(flights: list[Flight]) -> tuple[tuple[float, float, float
 
 
 def fit_quadid(train: list[Flight], validate: list[Flight], translation: Translation, bounds: PhysicalBounds,
-               max_modes: int, log=print) -> tuple[FullState, int, int]:
+               max_modes: int, log=print) -> tuple[PredictedVelocity, int, int]:
     """Clustering and physical refinement for each refinement horizon of :data:`REFINE_HORIZONS`; the number of
     modes and the refinement horizon are those whose validation score (the largest of the error ratios to the
     constant predictor at 1, 10, 50 steps) is within 5 % of the best, fewest modes first, then the best score."""
@@ -257,7 +208,7 @@ def fit_quadid(train: list[Flight], validate: list[Flight], translation: Transla
             t0 = time.process_time()
             refined = refine_modes(clustering.model, X, Y, seg, bounds=bounds, horizon=horizon, stride=10,
                                    observer_window=None, max_nfev=40)
-            sim = FullState(refined.model, translation)
+            sim = PredictedVelocity(refined.model, translation, DT)
             ratio = _full_state_errors(sim, validate) / const
             fits[(k, horizon)] = (float(ratio.max()), sim)
             physics = ", ".join(f"radius {m['spectral_radius']:.3f}, J/J_published "
@@ -291,7 +242,7 @@ def benchmark(train_paths: list[Path], test_paths: list[Path], validate_paths: l
     train = [load(p) for p in train_paths]
     validate = [load(p) for p in validate_paths]
     test = [load(p) for p in test_paths]
-    translation = fit_translation(train)
+    translation = fit_flight_translation(train)
     log(f"translation: thrust scale {translation.thrust_scale:.3f}, drag {np.round(translation.drag, 3).tolist()} 1/s")
     X, Y, seg = _stack(train, usable_only=True)
     base_regs = RATE_REGRESSORS
@@ -321,7 +272,7 @@ def benchmark(train_paths: list[Path], test_paths: list[Path], validate_paths: l
     return {"horizons": list(HORIZONS), "models": models,
             "reference_J": {"J": list(J), "from": j_from, "published": list(published), "notes": notes,
                             "torque_reliability": reliability.tolist()},
-            "quadid": {"modes": k, "refine_horizon": horizon, "mode_physics": mode_physics(sim.model, J),
+            "quadid": {"modes": k, "refine_horizon": horizon, "mode_physics": mode_physics(sim.inner, J),
                        "ratio_to_constant_per_flight": per_flight}}
 
 

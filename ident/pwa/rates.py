@@ -104,15 +104,19 @@ def nominal_vehicle(params: QuadrotorParams, time_constant: float) -> VehicleDes
                  "motor_time_constants": f"assumed: {time_constant * 1e3:.0f} ms"})
 
 
+def attitude(frame: pd.DataFrame) -> np.ndarray | None:
+    """``(N, 4)`` attitude quaternions ``(w, x, y, z)``, body FRD -> NED, from quaternion or Euler columns, or ``None``."""
+    if all(c in frame.columns for c in _QUAT):
+        return frame[list(_QUAT)].to_numpy(dtype=float)
+    if all(c in frame.columns for c in _EULER):
+        return euler_to_quaternion(frame[list(_EULER)].to_numpy(dtype=float))
+    return None
+
+
 def body_velocity(frame: pd.DataFrame) -> np.ndarray | None:
     """``(N, 3)`` velocity in FRD body axes from NED velocity and attitude columns, or ``None``."""
-    if not all(c in frame.columns for c in _VEL):
-        return None
-    if all(c in frame.columns for c in _QUAT):
-        quat = frame[list(_QUAT)].to_numpy(dtype=float)
-    elif all(c in frame.columns for c in _EULER):
-        quat = euler_to_quaternion(frame[list(_EULER)].to_numpy(dtype=float))
-    else:
+    quat = attitude(frame)
+    if quat is None or not all(c in frame.columns for c in _VEL):
         return None
     R = quaternion_to_rotation(quat)  # body -> NED
     return np.einsum("nji,nj->ni", R, frame[list(_VEL)].to_numpy(dtype=float))
@@ -285,6 +289,7 @@ def rate_frame(
     velocity = body_velocity(frame.iloc[take])
     if velocity is not None:
         out[list(BODY_VELOCITY)] = velocity
+        out[list(_QUAT)] = attitude(frame.iloc[take])
     modelled = [i + 1 for i, s in enumerate(path.sources) if path.omega is not None and not s.startswith("measured")]
     source = "pwm" if path.omega is None else "rotor-speed" + (
         f" (motor {', '.join(map(str, modelled))} from its PWM through the speed model)" if modelled else "")

@@ -63,7 +63,8 @@ if TYPE_CHECKING:
 class _Design(NamedTuple):
     """A fit's rows: regressors, outputs, segment ids, their names and the sample time [s].
 
-    With ``--preset rates`` also each row's flight (an index into ``sources``) and each flight's gyro rate [Hz].
+    With ``--preset rates`` also each row's flight (an index into ``sources``), each flight's gyro rate [Hz] and,
+    with the body velocity, each row's thrust and attitude (:data:`ident.pwa.translation.TRANSLATION_COLUMNS`).
     """
 
     X: np.ndarray
@@ -75,6 +76,7 @@ class _Design(NamedTuple):
     flight: np.ndarray | None = None
     sources: tuple[str, ...] = ()
     gyro_rate_hz: tuple[float, ...] = ()
+    translation: np.ndarray | None = None
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -158,6 +160,7 @@ def _rates_design(logs: list, args: argparse.Namespace, vehicle) -> _Design:
     from ident.pwa.block_shape import block_shape_names
     from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, rate_data,
                                  rate_design)
+    from ident.pwa.translation import TRANSLATION_COLUMNS
 
     if args.static:
         raise FitError("--static applies to tables given with --regressors, not to --preset rates")
@@ -174,9 +177,11 @@ def _rates_design(logs: list, args: argparse.Namespace, vehicle) -> _Design:
     if missing:
         raise FitError(f"{', '.join(map(str, data.sources))}: no {', '.join(missing)} (velocity and attitude are not "
                        "logged)")
-    X, Y, seg = rate_design(data, (*regs, "segment"))  # the frame's segment: its log
-    return _Design(X[:, :-1], Y, seg, regs, RATE_OUTPUTS, dt, X[:, -1].astype(int), data.sources,
-                   tuple(float(log.find("gyro_x").rate_hz) for log in logs))
+    extra = TRANSLATION_COLUMNS if args.body_velocity else ()
+    X, Y, seg = rate_design(data, (*regs, *extra, "segment"))  # the frame's segment: its log
+    n = len(regs)
+    return _Design(X[:, :n], Y, seg, regs, RATE_OUTPUTS, dt, X[:, -1].astype(int), data.sources,
+                   tuple(float(log.find("gyro_x").rate_hz) for log in logs), X[:, n:-1] if extra else None)
 
 
 def _design(paths: list[str], args: argparse.Namespace) -> _Design:
@@ -251,7 +256,8 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: _Design, held
     from ident.pwa.block_shape import add_block_shape, shape_columns, unshaped_columns
     from ident.pwa.observer import OBSERVER_WINDOW
     from ident.pwa.refine import PhysicalBounds, mode_physics, refine_modes
-    from quadid.pipeline.rates import TARGET_RATIOS, RateDesign, baseline_errors, flight_ratios, target_block
+    from quadid.pipeline.rates import (TARGET_RATIOS, RateDesign, baseline_errors, flight_ratios, target_block,
+                                       velocity_predictor)
 
     X, Y, seg, regressors, outputs, dt = data.X, data.Y, data.segment, data.regressors, data.outputs, data.dt
     Xh, Yh, segh = held.X, held.Y, held.segment
@@ -266,18 +272,19 @@ def _rates_prediction(args: argparse.Namespace, fit: PWAFit, data: _Design, held
         model, Xm, simulator = refined.model, refined.X_val, refined.predictor
     def design(d: _Design) -> RateDesign:
         return RateDesign(d.X, d.Y, d.segment, np.full(len(d.X), np.nan), d.sources, tuple(regressors),
-                          gyro_rate_hz=d.gyro_rate_hz, flight=d.flight)
+                          gyro_rate_hz=d.gyro_rate_hz, flight=d.flight, translation=d.translation)
 
-    rows = design(held)
-    table = baseline_errors(design(data), rows, vehicle.params, args.observer or OBSERVER_WINDOW, dt)
-    models = {"constant": ConstantRates(model.regressors), "pwa": simulator}
-    ours = horizon_table(models, Xm, Yh, baseline="constant", segments=segh, stride=1)
+    rows, train = design(held), design(data)
+    table = baseline_errors(train, rows, vehicle.params, args.observer or OBSERVER_WINDOW, dt)
+    predictor, X_predictor, velocity = velocity_predictor(simulator, Xm, train, rows, vehicle.params.m, dt)
+    models = {"constant": ConstantRates(predictor.regressors), "pwa": predictor}
+    ours = horizon_table(models, X_predictor, Yh, baseline="constant", segments=segh, stride=1)
     targets = {**TARGET_RATIOS, 1: rows.one_step_target}
-    per_flight = flight_ratios(models, "pwa", Xm, rows, targets, whole=ours)
+    per_flight = flight_ratios(models, "pwa", X_predictor, rows, targets, whole=ours)
     doc = {"prediction": {"on": "validation" if args.validate else "training", "horizons": [1, 10, 50],
                           "models": {**table, "pwa": ours["pwa"]},
                           "targets": target_block(ours["pwa"]["ratio_to_constant"], targets, per_flight),
-                          "per_flight": per_flight},
+                          "per_flight": per_flight, "body_velocity": velocity},
            "mode_physics": mode_physics(model, vehicle.J), "refined": bool(args.refine),
            "vehicle": {"name": vehicle.description.name, "reference_J": list(vehicle.J),
                        "reference_J_from": vehicle.J_from, "torque_delay_s": vehicle.torque_delay,

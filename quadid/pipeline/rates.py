@@ -54,6 +54,7 @@ from ident.pwa.observer import (DISTURBANCE, OBSERVER_WINDOW, HeldDisturbance, d
 from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, rate_data,
                              rate_design)
 from ident.pwa.refine import PhysicalBounds, RefinedRates, mode_physics, refine_modes
+from ident.pwa.translation import TRANSLATION_COLUMNS, PredictedVelocity, fit_translation
 from ident.vehicle.description import VehicleDescription
 from ident.rotor.map import published_map
 from ident.vehicle.identify import FlightIdentification, identify_flight
@@ -116,7 +117,9 @@ THOROUGH = RateOptions(max_modes=3, stride=3, max_nfev=100)
 class RateDesign:
     """Regressors ``X``, next-step outputs ``Y``, segment ids and battery voltage of some flights' rows.
 
-    ``flight`` is each row's flight, its index in ``sources`` (``None``: every row is of one flight).
+    ``flight`` is each row's flight, its index in ``sources`` (``None``: every row is of one flight);
+    ``translation`` each row's thrust and attitude (:data:`ident.pwa.translation.TRANSLATION_COLUMNS`), for
+    predicting the body velocity along a rollout (``None``: the rows have no body velocity).
     """
 
     X: np.ndarray
@@ -130,6 +133,7 @@ class RateDesign:
     gyro_rate_hz: tuple[float, ...] = ()
     torque_shifts: tuple[float, ...] = ()
     flight: np.ndarray | None = None
+    translation: np.ndarray | None = None
 
     @property
     def flights(self) -> np.ndarray:
@@ -143,7 +147,8 @@ class RateDesign:
     def rows(self, keep: np.ndarray) -> RateDesign:
         """The design of the rows ``keep`` (a boolean mask); the per-flight tuples stay whole."""
         return replace(self, X=self.X[keep], Y=self.Y[keep], segment=self.segment[keep], vbat=self.vbat[keep],
-                       flight=self.flights[keep])
+                       flight=self.flights[keep],
+                       translation=None if self.translation is None else self.translation[keep])
 
     @property
     def vbat_range(self) -> tuple[float, float]:
@@ -163,7 +168,9 @@ class RateDesign:
                           tuple(src for d in parts for src in d.sources), parts[0].regressors,
                           tuple(s for d in parts for s in d.torque_sources), tuple(n for d in parts for n in d.notes),
                           tuple(r for d in parts for r in d.gyro_rate_hz), tuple(x for d in parts for x in d.torque_shifts),
-                          np.concatenate(flights))
+                          np.concatenate(flights),
+                          None if any(d.translation is None for d in parts)
+                          else np.vstack([d.translation for d in parts]))
 
     @property
     def unshaped(self) -> RateDesign:
@@ -297,10 +304,12 @@ def design(logs: Sequence[FlightLog], vehicle: VehicleDescription, segment_offse
            torque_delay: float = 0.0) -> RateDesign:
     """The regressor matrix of ``logs`` (usable rows only, segments split at landings and gaps)."""
     data = rate_data(list(logs), vehicle, dt=RATE_DT, torque_source=torque_source, torque_delay=torque_delay)
-    X, Y, seg = rate_design(data, (*regressors, "vbat", "segment"), RATE_OUTPUTS)  # the frame's segment: its log
-    return RateDesign(X[:, :-2], Y, seg + segment_offset, X[:, -2], data.sources, tuple(regressors),
+    extra = TRANSLATION_COLUMNS if set(BODY_VELOCITY) <= set(regressors) else ()
+    X, Y, seg = rate_design(data, (*regressors, *extra, "vbat", "segment"), RATE_OUTPUTS)  # segment: the log
+    n = len(regressors)
+    return RateDesign(X[:, :n], Y, seg + segment_offset, X[:, -2], data.sources, tuple(regressors),
                       data.torque_sources, data.notes, tuple(float(g.find("gyro_x").rate_hz) for g in logs),
-                      data.torque_shifts, X[:, -1].astype(np.int64))
+                      data.torque_shifts, X[:, -1].astype(np.int64), X[:, n:-2] if extra else None)
 
 
 def torque_delay(idents: Sequence[FlightIdentification]) -> tuple[float, str]:
@@ -450,14 +459,48 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
     targets (``met``) and whether every flight does (``met_on_every_flight``).
     """
     window = fit.selection["observer_window"] or OBSERVER_WINDOW
-    models = {"constant": ConstantRates(fit.model.regressors), "quadid": fit.refined.predictor}
-    ours = horizon_table(models, X_held, held.Y, baseline="constant", segments=held.segment, stride=1)
+    predictor, X_ours, velocity = velocity_predictor(fit.refined.predictor, X_held, train, held, params.m)
+    models = {"constant": ConstantRates(predictor.regressors), "quadid": predictor}
+    ours = horizon_table(models, X_ours, held.Y, baseline="constant", segments=held.segment, stride=1)
     table = {**baseline_errors(train, held, params, window), "quadid": ours["quadid"]}
     targets = {**TARGET_RATIOS, 1: held.one_step_target}
-    per_flight = flight_ratios(models, "quadid", X_held, held, targets, whole=ours)
+    per_flight = flight_ratios(models, "quadid", X_ours, held, targets, whole=ours)
     return {"horizons": list(HORIZONS), "models": table, "physics_disturbance_window": window,
             "targets": target_block(table["quadid"]["ratio_to_constant"], targets, per_flight),
-            "per_flight": per_flight}
+            "per_flight": per_flight, "body_velocity": velocity}
+
+
+def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, held: RateDesign, mass: float,
+                       dt: float = RATE_DT) -> tuple[Any, np.ndarray, dict[str, Any]]:
+    """A rate predictor as it predicts from a window's start, its regressor rows of ``held``, and how it gets the
+    body velocity along the window.
+
+    A predictor with body-velocity regressors gets it predicted (:class:`ident.pwa.translation.PredictedVelocity`:
+    the translational equations with thrust scale and drag fitted on ``train``, the vehicle's ``mass``), never
+    read from the log: the velocity is a state. ``"along_the_window"`` is ``"predicted"`` (with
+    ``"translation"``) or ``"none"`` (the predictor has no body velocity).
+
+    Parameters
+    ----------
+    predictor
+        The rate predictor (``regressors``, ``outputs``, ``simulate``), e.g. a refinement's ``predictor``.
+    X_held
+        Its regressor rows of ``held``.
+    train, held
+        The training and held-back rows (with ``translation`` when the predictor has body velocity).
+    mass
+        Vehicle mass [kg].
+    dt
+        Row period [s].
+    """
+    if not set(BODY_VELOCITY) <= set(predictor.regressors):
+        return predictor, X_held, {"along_the_window": "none"}
+    if train.translation is None or held.translation is None:
+        raise FitError("the rate design has body velocity but not the thrust and attitude to predict it")
+    translation = fit_translation(train.columns(RATE_OUTPUTS), train.columns(BODY_VELOCITY), train.translation[:, 1:],
+                                  train.translation[:, 0], train.segment, mass, dt)
+    return (PredictedVelocity(predictor, translation, dt), np.hstack([X_held, held.translation]),
+            {"along_the_window": "predicted", "translation": translation.to_dict()})
 
 
 def target_block(ratios: Sequence[float], targets: dict[int, float],
