@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ident.errors import FitError, IdentError
+from ident.pwa.model import simulation_inputs
 from ident.pwa.rates import BODY_VELOCITY, RATE_OUTPUTS
 from ident.vehicle.quadrotor import quaternion_to_rotation
 
@@ -153,11 +154,7 @@ class PredictedVelocity:
 
     def simulate(self, phi0: ArrayLike, rows: ArrayLike) -> np.ndarray:
         """Open-loop simulation (see :meth:`ident.pwa.model.PWAModel.simulate`) with the velocity predicted."""
-        P0 = np.atleast_2d(np.asarray(phi0, dtype=float))
-        R = np.array(rows, dtype=float)
-        single = R.ndim == 2
-        if single:
-            R = R[None]
+        P0, R, single = simulation_inputs(phi0, rows, len(self.regressors))
         inner0, inner_rows = P0[:, : self._n], R[:, :, : self._n].copy()
         thrust = np.concatenate([P0[:, None, self._n], R[:, :, self._n]], axis=1)      # (B, T)
         quat0 = P0[:, self._n + 1:]
@@ -166,11 +163,10 @@ class PredictedVelocity:
         Y = self.inner.simulate(inner0, inner_rows)
         for _ in range(inner_rows.shape[1] + 1):
             velocity = self._velocities(inner0[:, self._rates], v0, quat0, thrust, Y)
-            change = np.max(np.abs(velocity - inner_rows[:, :, self._velocity]), initial=0.0)
+            if np.max(np.abs(velocity - inner_rows[:, :, self._velocity]), initial=0.0) <= VELOCITY_TOL:
+                break
             inner_rows[:, :, self._velocity] = velocity
             Y = self.inner.simulate(inner0, inner_rows)
-            if change <= VELOCITY_TOL:
-                break
         return Y[0] if single else Y
 
     def _velocities(self, w0: np.ndarray, v0: np.ndarray, quat0: np.ndarray, thrust: np.ndarray,
