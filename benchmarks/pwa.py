@@ -222,7 +222,7 @@ def _rate_rows(label: str, train_logs: list[Path], held_logs: list[Path], *, tho
     held = rates.RateDesign.stack(designs[len(train_logs):])
     options = rates.THOROUGH if thorough else rates.RateOptions()
     t0 = time.process_time()
-    fit = rates.fit_rates(train, None, vehicle.J, options=options)
+    fit = rates.fit_rates(train, None, vehicle.J, options=options, mass=vehicle.params.m)
     fit_s = time.process_time() - t0
     X_held = rates.model_regressors(fit.model, held, fit.selection["observer_window"])
     errors = rates.prediction_errors(fit, train, held, X_held, vehicle.params)

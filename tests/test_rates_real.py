@@ -88,7 +88,7 @@ def jana(shared_data, jana_vehicle):
     train = rates.RateDesign.stack([rates.design([g], v.description, i, regressors, torque_delay=v.torque_delay)
                                     for i, g in enumerate(logs[:-1])])
     held = rates.design(logs[-1:], v.description, 10, regressors, torque_delay=v.torque_delay)
-    fit = rates.fit_rates(train, held, v.J, options=rates.RateOptions(max_modes=1))
+    fit = rates.fit_rates(train, held, v.J, options=rates.RateOptions(max_modes=1), mass=v.params.m)
     return train, held, fit, v
 
 
@@ -98,9 +98,11 @@ def test_held_back_jana_flight_beats_every_baseline(jana):
     errors = rates.prediction_errors(fit, train, held, fit.refined.X_val, vehicle.params)
     ratio = {name: np.array(e["ratio_to_constant"]) for name, e in errors["models"].items()}
     # issue 12: at most 0.75x the constant predictor at one step and 1.0x at 10 and 50 steps on the held-back
-    # flight (here about 0.60 / 0.59 / 0.72 at 1 / 10 / 50 steps; 0.78 / 0.60 / 0.72 without the gyro block's
-    # shape): the block shape, not the latest gyro sample alone (0.80 at one step), makes the one-step target
-    assert ratio["quadid"][0] < 0.7 and ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.9
+    # flight (here about 0.60 / 0.60 / 0.52 at 1 / 10 / 50 steps): the block shape, not the latest gyro sample
+    # alone (0.80 at one step), makes the one-step target; the body velocity predicted along each window (0.72
+    # at 50 steps with the logged velocity read, 2.5 with it held at the start) carries the 50-step one
+    assert errors["body_velocity"]["along_the_window"] == "predicted"
+    assert ratio["quadid"][0] < 0.7 and ratio["quadid"][1] < 0.8 and ratio["quadid"][2] < 0.65
     assert errors["targets"]["1"]["at_most"] == 0.75 and all(t["met"] for t in errors["targets"].values())
     assert ratio["quadid"][0] < ratio["latest_sample"][0] - 0.1 and ratio["latest_sample"][2] > 0.95
     # the baselines the issue names: ARX on the same regressors and physics (identified vehicle) both lose to
@@ -135,8 +137,8 @@ def test_a_flight_with_a_dropped_rotor_speed_is_predicted_from_the_working_ones(
         return np.array(errors["models"]["quadid"]["ratio_to_constant"])
 
     # rpm.m1 drops out on jana24: the torque path keeps motors 2-4 measured and takes motor 1 from its PWM
-    # (here 0.54 / 0.61 / 1.00 at 1 / 10 / 50 steps); every torque from the PWMs loses at every horizon
-    # (0.66 / 0.77 / 1.33): the measured rotor speeds carry what the motor model does not
+    # (here about 0.54 / 0.61 / 0.78 at 1 / 10 / 50 steps); every torque from the PWMs loses at every horizon:
+    # the measured rotor speeds carry what the motor model does not
     mixed, pwm = ratios("auto"), ratios("pwm")
-    assert mixed[0] < 0.6 and mixed[1] < 0.7 and mixed[2] < 1.1
+    assert mixed[0] < 0.6 and mixed[1] < 0.7 and mixed[2] < 1.0
     assert np.all(mixed < pwm - 0.1)

@@ -353,16 +353,18 @@ class RateFit:
     bounds: PhysicalBounds
 
 
-def _score(refined: RefinedRates, data: RateDesign, X: np.ndarray) -> float:
-    """The largest over the horizons of the model's error ratio to the constant predictor on ``data``."""
-    model = refined.model
-    table = horizon_table({"constant": ConstantRates(model.regressors), "model": refined.predictor}, X, data.Y,
+def _score(refined: RefinedRates, train: RateDesign, data: RateDesign, X: np.ndarray, mass: float | None) -> float:
+    """The largest over the horizons of the model's error ratio to the constant predictor on ``data``, as it predicts
+    (the body velocity predicted: :func:`velocity_predictor`)."""
+    predictor, X, _ = velocity_predictor(refined.predictor, X, train, data, mass)
+    table = horizon_table({"constant": ConstantRates(predictor.regressors), "model": predictor}, X, data.Y,
                           baseline="constant", segments=data.segment, stride=5)
     return float(np.max(table["model"]["ratio_to_constant"]))
 
 
 def fit_rates(train: RateDesign, validation: RateDesign | None, J: Sequence[float], *,
-              modes: int | str = "auto", options: RateOptions = RateOptions(), seed: int = 0) -> RateFit:
+              modes: int | str = "auto", options: RateOptions = RateOptions(), seed: int = 0,
+              mass: float | None = None) -> RateFit:
     """Identify, constrain and refine the PWA rate model; choose the number of modes on held-back data.
 
     Parameters
@@ -377,6 +379,9 @@ def fit_rates(train: RateDesign, validation: RateDesign | None, J: Sequence[floa
         Refinement settings.
     seed
         Seed of the clustering.
+    mass
+        Vehicle mass [kg], for the body velocity predicted along the scoring windows (needed when the rows have
+        the body velocity).
 
     Raises
     ------
@@ -416,7 +421,8 @@ def fit_rates(train: RateDesign, validation: RateDesign | None, J: Sequence[floa
                                    validation=None if validation is None else
                                    (X_val, validation.Y, validation.segment))
             fits[(k, window)] = (clustering, refined)
-            scores[(k, window)] = _score(refined, held, refined.X_val if validation is not None else refined.X)
+            scores[(k, window)] = _score(refined, train, held,
+                                         refined.X_val if validation is not None else refined.X, mass)
         # the disturbance state is decided on the fewest modes; more modes are tried with that choice only
         windows = [min((key for key in scores), key=scores.get)[1]]
     if not fits:
@@ -470,7 +476,7 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
             "per_flight": per_flight, "body_velocity": velocity}
 
 
-def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, held: RateDesign, mass: float,
+def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, held: RateDesign, mass: float | None,
                        dt: float = RATE_DT) -> tuple[Any, np.ndarray, dict[str, Any]]:
     """A rate predictor as it predicts from a window's start, its regressor rows of ``held``, and how it gets the
     body velocity along the window.
@@ -489,14 +495,14 @@ def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, he
     train, held
         The training and held-back rows (with ``translation`` when the predictor has body velocity).
     mass
-        Vehicle mass [kg].
+        Vehicle mass [kg] (``None`` only for a predictor without the body velocity).
     dt
         Row period [s].
     """
     if not set(BODY_VELOCITY) <= set(predictor.regressors):
         return predictor, X_held, {"along_the_window": "none"}
-    if train.translation is None or held.translation is None:
-        raise FitError("the rate design has body velocity but not the thrust and attitude to predict it")
+    if train.translation is None or held.translation is None or mass is None:
+        raise FitError("the rate design has body velocity but not the thrust, attitude and mass to predict it")
     translation = fit_translation(train.columns(RATE_OUTPUTS), train.columns(BODY_VELOCITY), train.translation[:, 1:],
                                   train.translation[:, 0], train.segment, mass, dt)
     return (PredictedVelocity(predictor, translation, dt), np.hstack([X_held, held.translation]),

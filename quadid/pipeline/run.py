@@ -327,7 +327,8 @@ class _Pipeline:
         def work(folder: Path) -> dict:
             if train is None:
                 raise FitError("no training log has airborne rate data: " + json.dumps(skipped))
-            fit = rates.fit_rates(train, val, J, modes=self.opts.modes, options=options, seed=self.opts.seed)
+            fit = rates.fit_rates(train, val, J, modes=self.opts.modes, options=options, seed=self.opts.seed,
+                                  mass=params.m)
             model = fit.model
             save_model(model, folder / "pwa-rates.json",
                        self._provenance(train_paths + val_paths,
