@@ -75,6 +75,14 @@ class Translation:
         a[:, 2] -= self.thrust_scale * thrust / self.mass
         return a
 
+    def step(self, w: np.ndarray, v: np.ndarray, quat: np.ndarray, thrust: np.ndarray,
+             dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """One explicit step of ``dt``: the next ``(B, 3)`` velocity and ``(B, 4)`` unit attitude quaternion."""
+        v = v + dt * self.acceleration(w, v, quat, thrust)
+        e0, e = quat[:, :1], quat[:, 1:]
+        quat = quat + dt * 0.5 * np.hstack([-np.sum(e * w, axis=1, keepdims=True), e0 * w + np.cross(e, w)])
+        return v, quat / np.linalg.norm(quat, axis=1, keepdims=True)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON representation."""
         return {"thrust_scale": self.thrust_scale, "drag_per_s": list(self.drag), "mass": self.mass, "g": self.g}
@@ -175,10 +183,7 @@ class PredictedVelocity:
         w, v, q = w0, v0.copy(), quat0 / np.linalg.norm(quat0, axis=1, keepdims=True)
         out = np.empty((Y.shape[0], Y.shape[1] - 1, 3))
         for t in range(Y.shape[1] - 1):
-            v = v + self.dt * self.translation.acceleration(w, v, q, thrust[:, t])
-            e0, e = q[:, :1], q[:, 1:]
-            q = q + self.dt * 0.5 * np.hstack([-np.sum(e * w, axis=1, keepdims=True), e0 * w + np.cross(e, w)])
-            q /= np.linalg.norm(q, axis=1, keepdims=True)
+            v, q = self.translation.step(w, v, q, thrust[:, t], self.dt)
             w = Y[:, t]
             out[:, t] = v
         return out
