@@ -188,8 +188,10 @@ class HeldDisturbance:
 
     ``simulate(phi0, rows)`` replaces the disturbance entries of ``rows`` by
     those of ``phi0``: a prediction from row ``k`` uses nothing measured
-    after ``k`` (the other exogenous entries, torques and velocities, are
-    measured inputs, as for any model). ``predict`` is the model's.
+    after ``k`` (the other exogenous entries are read from ``rows``: the
+    torques, measured inputs as for any model, and the body velocity, which
+    :class:`ident.pwa.translation.PredictedVelocity` fills with its prediction).
+    ``predict`` is the model's.
     """
 
     def __init__(self, model: RateModel) -> None:
