@@ -611,6 +611,16 @@ def _num(x: float | None) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
+def _velocity_text(velocity: dict | None) -> str:
+    """The report's sentence on where the chosen model's predictions take the body velocity from."""
+    if not velocity or velocity.get("along_the_window") != "predicted":
+        return ""
+    t = velocity["translation"]
+    return (f"The body velocity along each prediction is predicted from its start and the thrust (thrust scale "
+            f"{t['thrust_scale']:.3f}, drag {', '.join(f'{d:.2f}' for d in t['drag_per_s'])} 1/s, fitted on the training "
+            "logs), never read from the log. ")
+
+
 def _per_flight_text(errors: dict[str, Any]) -> str:
     """The report's sentence on each held-back flight's ratios (none with a single flight)."""
     flights = errors.get("per_flight", {})
@@ -657,6 +667,7 @@ def _report(doc: dict[str, Any], out: Path) -> None:
                  + "; ".join(f"{Path(k).name}: {v['torques']}" + (f" ({v['note']})" if v["note"] else "")
                              for k, v in r["inputs"].items())
                  + f"; the gyro's delay behind them {1e3 * r['torque_delay_s']:.1f} ms ({r['torque_delay_from']}). "
+                 + _velocity_text(r["errors"].get("body_velocity"))
                  + f"Baselines: the physics model is the identified vehicle's, open loop (physics) and with the same "
                    f"disturbance state over {r['errors']['physics_disturbance_window']} samples "
                    f"(physics_disturbance). "
