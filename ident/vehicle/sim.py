@@ -297,10 +297,11 @@ class Disturbances:
         return 1.5 if ratio**2 >= 1.0 / 3.0 else 1.0 / (1.0 - ratio**2)
 
     def moment(self, uvw: np.ndarray) -> np.ndarray:
-        """Outside moment [N m] at body velocities ``uvw`` [m/s]."""
+        """Outside moment [N m] at body velocities ``uvw`` [m/s]: ``(3,)``, or ``(N, 3)`` for ``(N, 3)`` rows."""
         k_phi, k_theta, k_psi = self.aero_moment_coeff
         offset = np.asarray(self.moment_offset, dtype=float)
-        return np.array([-k_phi * uvw[1], k_theta * uvw[0], -k_psi * uvw[1]]) + offset
+        u, v = uvw[..., 0], uvw[..., 1]
+        return np.stack([-k_phi * v, k_theta * u, -k_psi * v], axis=-1) + offset
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON representation."""
