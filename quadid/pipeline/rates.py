@@ -54,7 +54,7 @@ from ident.pwa.observer import (DISTURBANCE, OBSERVER_WINDOW, HeldDisturbance, d
 from ident.pwa.rates import (BODY_VELOCITY, RATE_DT, RATE_OUTPUTS, RATE_REGRESSORS, block_shape_count, rate_data,
                              rate_design)
 from ident.pwa.refine import PhysicalBounds, RefinedRates, mode_physics, refine_modes
-from ident.pwa.translation import TRANSLATION_COLUMNS, PredictedVelocity, Translation, fit_translation
+from ident.pwa.translation import TRANSLATION_COLUMNS, PredictedVelocity, fit_translation
 from ident.vehicle.description import VehicleDescription
 from ident.rotor.map import published_map
 from ident.vehicle.identify import FlightIdentification, identify_flight
@@ -476,14 +476,6 @@ def prediction_errors(fit: RateFit, train: RateDesign, held: RateDesign, X_held:
             "per_flight": per_flight, "body_velocity": velocity}
 
 
-def _translation(train: RateDesign, mass: float | None, dt: float = RATE_DT) -> Translation | None:
-    """The translational equations fitted on ``train`` (``None`` without body velocity, attitude or mass)."""
-    if not set(BODY_VELOCITY) <= set(train.regressors) or train.translation is None or mass is None:
-        return None
-    return fit_translation(train.columns(RATE_OUTPUTS), train.columns(BODY_VELOCITY), train.translation[:, 1:],
-                           train.translation[:, 0], train.segment, mass, dt)
-
-
 def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, held: RateDesign, mass: float | None,
                        dt: float = RATE_DT) -> tuple[Any, np.ndarray, dict[str, Any]]:
     """A rate predictor as it predicts from a window's start, its regressor rows of ``held``, and how it gets the
@@ -509,9 +501,10 @@ def velocity_predictor(predictor: Any, X_held: np.ndarray, train: RateDesign, he
     """
     if not set(BODY_VELOCITY) <= set(predictor.regressors):
         return predictor, X_held, {"along_the_window": "none"}
-    translation = _translation(train, mass, dt)
-    if translation is None or held.translation is None:
+    if train.translation is None or held.translation is None or mass is None:
         raise FitError("the rate design has body velocity but not the thrust, attitude and mass to predict it")
+    translation = fit_translation(train.columns(RATE_OUTPUTS), train.columns(BODY_VELOCITY), train.translation[:, 1:],
+                                  train.translation[:, 0], train.segment, mass, dt)
     return (PredictedVelocity(predictor, translation, dt), np.hstack([X_held, held.translation]),
             {"along_the_window": "predicted", "translation": translation.to_dict()})
 
