@@ -29,7 +29,7 @@ def _rate_model(velocity_gain: float, names: tuple[str, ...] = (*RATE_REGRESSORS
     return PWAModel(names, RATE_OUTPUTS, DT, (mode,), lo, hi)
 
 
-def _flight(model: PWAModel, steps: int = 400, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _flight(model: PWAModel, steps: int = 400, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Rows ``(p, q, r, torques, u, v, w)`` and ``(F, quaternion)`` of a coupled rollout of ``model`` and ``TRUE``."""
     rng = np.random.default_rng(seed)
     torques = 1e-5 * np.cumsum(rng.normal(0.0, 1.0, (steps, 3)), axis=0) * 0.2
@@ -44,11 +44,11 @@ def _flight(model: PWAModel, steps: int = 400, seed: int = 0) -> tuple[np.ndarra
         e0, e = q[0], q[1:]
         q = q + DT * 0.5 * np.r_[-e @ w, e0 * w + np.cross(e, w)]
         w, v, q = w_next, v_next, q / np.linalg.norm(q)
-    return np.array(rows), np.array(extra), np.array([r[:3] for r in rows[1:]] + [w])
+    return np.array(rows), np.array(extra)
 
 
 def test_the_translational_equations_are_recovered_by_least_squares():
-    X, E, _ = _flight(_rate_model(0.0), seed=1)
+    X, E = _flight(_rate_model(0.0), seed=1)
     fit = fit_translation(X[:, :3], X[:, 6:9], E[:, 1:], E[:, 0], np.zeros(len(X)), MASS, DT)
     assert fit.thrust_scale == pytest.approx(TRUE.thrust_scale, rel=1e-6)
     np.testing.assert_allclose(fit.drag, TRUE.drag, rtol=1e-6)
@@ -58,7 +58,7 @@ def test_the_translational_equations_are_recovered_by_least_squares():
 
 def test_the_coupled_rollout_is_the_flight_and_reads_no_velocity_after_the_start():
     model = _rate_model(2e-3)
-    X, E, _ = _flight(model, seed=2)
+    X, E = _flight(model, seed=2)
     predictor = PredictedVelocity(model, TRUE, DT)
     full = np.hstack([X, E])
     starts = np.array([0, 100, 250])
